@@ -34,6 +34,7 @@ from netem.control import apply_update, get_config, set_config
 from netem.core import DIRECTIONS, Copy, Netem, Pair
 from netem.scheduler import ReleaseScheduler, WallClock
 from wavetele import __version__
+from wavetele.realtime import make_io_realtime
 from wavetele.shutdown import GracefulStop
 from wavetele.zenoh_session import add_zenoh_args, declare_data_publisher, declare_wave_publisher, open_session, zenoh_config
 
@@ -267,6 +268,7 @@ def run(cfg: ProxyConfig, conf: zenoh.Config) -> int:
     clock = WallClock()
     epoch_ns = cfg.epoch_ns if cfg.epoch_ns is not None else clock.now_ns()
     conf.insert_json5("timestamping/enabled", "true")  # Zenoh stamps each sample on ingress: the arrival time
+    make_io_realtime(cfg.rt_priority)  # refused or not, the release thread's own call reports it
     try:
         with GracefulStop("netem") as stop, open_session(conf) as session:
             proxy = _Proxy(cfg, session, clock, epoch_ns)
@@ -294,7 +296,7 @@ def _banner(proxy: _Proxy) -> str:
     if proxy.cfg.rt_priority:
         rt = proxy.scheduler.rt_error
         pairs += (
-            f"; release thread: {'normal scheduling, SCHED_FIFO refused: ' + rt if rt else f'SCHED_FIFO {proxy.cfg.rt_priority}'}"
+            f"; release thread: {'normal scheduling (SCHED_FIFO ' + rt + ')' if rt else f'SCHED_FIFO {proxy.cfg.rt_priority}'}"
         )
     return f"netem: session {proxy.cfg.session}, seed {net.seed}, config {proxy.netem.config_hash}, epoch_ns {proxy.epoch_ns}; {pairs}"
 

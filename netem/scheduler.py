@@ -20,11 +20,12 @@ import contextlib
 import ctypes
 import heapq
 import itertools
-import os
 import threading
 import time
 from collections.abc import Callable
 from typing import Generic, TypeVar
+
+from wavetele.realtime import make_realtime
 
 __all__ = ["ReleaseScheduler", "WallClock"]
 
@@ -125,10 +126,7 @@ class ReleaseScheduler(Generic[T]):
     def _run(self) -> None:
         _cut_timer_slack()
         if self._rt_priority:
-            try:  # on Linux the policy is per thread: this one only
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self._rt_priority))
-            except (OSError, AttributeError) as exc:
-                self.rt_error = str(exc)
+            self.rt_error = make_realtime(self._rt_priority)
         self._started.set()
         heap, lock, now, spin, poll_ns, poll = self._heap, self._lock, self._now, self._spin_ns, self._poll_ns, self._poll
         stopping = False

@@ -39,7 +39,7 @@ from wavetele import __version__
 from wavetele.clocksync import ClockResponder, ClockSync
 from wavetele.pacing import Pacer, SystemClock
 from wavetele.ratelog import RateLimitedLog
-from wavetele.realtime import make_realtime
+from wavetele.realtime import make_io_realtime, make_realtime
 from wavetele.shutdown import GracefulStop
 from wavetele.sim_cmd import apply_overrides
 from wavetele.zenoh_session import add_zenoh_args, declare_data_publisher, declare_wave_publisher, open_session
@@ -180,6 +180,7 @@ def run_station(cfg: StationProcessConfig, zconf: zenoh.Config) -> int:
     log = RateLimitedLog(cfg.role)
     say = (lambda msg: None) if cfg.quiet else (lambda msg: print(f"{cfg.role}: {msg}", file=sys.stderr, flush=True))
     drops: dict[str, int] = {}
+    make_io_realtime(cfg.rt_priority)  # refused or not, the loop's own call below reports it
     with GracefulStop(cfg.role) as stop, open_session(zconf) as zs:
         token = zs.liveliness().declare_token(keys.alive(cfg.role))
         in_key = keys.sent(in_dir) if cfg.direct else keys.recv(in_dir)
