@@ -3,8 +3,8 @@
 A separate process because writing from inside a 1 kHz loop stalled it by milliseconds
 through the GIL (NOTES). The Zenoh callback only timestamps and enqueues into a bounded
 queue (overflow is counted, never blocks Zenoh); one writer thread turns samples into MCAP
-messages (see ``wavetele.mcap_layout``), closes a zstd chunk every ~256 KiB and flushes
-about once a second, so a SIGKILL loses at most the last second (``wavetele recover``).
+messages (see ``wavetele.mcap_layout``) and flushes about once a second, which also closes the
+zstd chunk in progress, so a SIGKILL loses at most the last second (``wavetele recover``).
 The first ``meta/<role>`` of each process becomes an MCAP metadata record, the master's
 scenario an attachment; liveliness changes are recorded as ``alive/<role>`` messages.
 
@@ -34,6 +34,7 @@ import zenoh
 from common.config import ConfigError
 from common.keys import SessionKeys
 from wavetele import __version__
+from wavetele.allocator import limit_arenas, trimmer
 from wavetele.mcap_layout import McapSink, alive_payload, kind_of, stamp, suffix_of
 from wavetele.shutdown import GracefulStop
 from wavetele.zenoh_session import add_zenoh_args, declare_data_publisher, open_session, zenoh_config
@@ -49,7 +50,9 @@ class RecordConfig:
     session: str  # record wavetele/<session>/**
     queue_size: int = 200_000  # samples buffered between the Zenoh callback and the writer (~20 s of a 1 kHz run)
     flush_s: float = 1.0  # how often finished chunks reach the disk: what survives a SIGKILL
-    chunk_kib: int = 256  # uncompressed chunk size before zstd
+    # uncompressed size that closes a chunk before the flush does; each chunk's index stays in memory
+    # until the file's summary (≈ 1.4 KiB): at 256 KiB a 1 kHz run made 7 a second, 0.5 MiB a minute
+    chunk_kib: int = 4096
     min_free_mib: float = 64.0  # refuse to start with less free disk than this
     overwrite: bool = False  # replace an existing file
     duration_s: float | None = None  # stop by itself after this long (None: until a signal)
@@ -156,7 +159,7 @@ class Recorder:
             self.error = f"writing {self.cfg.out} failed: {exc.strerror or exc}"
 
     def _drain(self) -> None:
-        q, sink, write = self.queue, self.sink, self.write
+        q, sink, write, trim = self.queue, self.sink, self.write, trimmer()
         next_flush = time.monotonic() + self.cfg.flush_s
         while True:
             try:
@@ -170,6 +173,8 @@ class Recorder:
             now = time.monotonic()
             if now >= next_flush:
                 sink.flush()
+                if trim is not None:
+                    trim()
                 self.flushes += 1
                 next_flush = now + self.cfg.flush_s
 
@@ -255,6 +260,7 @@ def _strings(d: dict) -> dict[str, str]:
 
 def run(cfg: RecordConfig, zconf: zenoh.Config) -> int:
     """Record until a signal (or ``duration_s``); returns the exit code. The file is finished on every way out."""
+    limit_arenas(2)  # before the writer and Zenoh start their threads
     sink = open_output(cfg)
     keys = SessionKeys(cfg.session)
     say = (lambda msg: None) if cfg.quiet else (lambda msg: print(msg, flush=True))

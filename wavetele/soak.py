@@ -7,7 +7,7 @@ memory (``VmRSS`` in ``/proc/<pid>/status``) and the size of ``run.mcap``. At th
 
 * **memory**: per process, growth from the end of the warm-up (``--warmup-s``) to the end (median of
   the last three samples minus median of the first three after warm-up); must stay below
-  ``--max-growth-mib`` (5 MiB);
+  ``--max-growth-mib`` (5 MiB); beside it the least-squares trend in MiB/min over all those samples;
 * **file growth**: MiB per minute, and the final size;
 * **accounting**, every count must match exactly: packets each station sent (its summary) =
   the recorded ``*/sent`` messages; packets netem delivered (its exit summary) = the recorded
@@ -115,11 +115,17 @@ class SoakConfig:
 
 
 def _growth(samples: list[tuple[float, int]], warmup_s: float) -> dict:
-    after = [kib for t, kib in samples if t >= warmup_s]
+    """The bound's end-to-end growth, and beside it the least-squares trend over every sample after the
+    warm-up: a backlog swings the recorder's size by several MiB, which three samples at each end catch."""
+    after = [(t, kib) for t, kib in samples if t >= warmup_s]
     if len(after) < 6:
-        return {"samples": len(after), "start_mib": None, "end_mib": None, "growth_mib": None, "peak_mib": None}
-    start, end = statistics.median(after[:3]) / 1024, statistics.median(after[-3:]) / 1024
-    return {"samples": len(after), "start_mib": start, "end_mib": end, "growth_mib": end - start, "peak_mib": max(after) / 1024}
+        return {"samples": len(after), "start_mib": None, "end_mib": None, "growth_mib": None, "peak_mib": None,
+                "trend_mib_per_min": None}  # fmt: skip
+    mib = [kib / 1024 for _, kib in after]
+    start, end = statistics.median(mib[:3]), statistics.median(mib[-3:])
+    trend = statistics.linear_regression([t for t, _ in after], mib).slope * 60.0
+    return {"samples": len(after), "start_mib": start, "end_mib": end, "growth_mib": end - start, "peak_mib": max(mib),
+            "trend_mib_per_min": trend}  # fmt: skip
 
 
 def run_soak(cfg: SoakConfig) -> tuple[int, dict]:
@@ -225,12 +231,13 @@ def _report(cfg: SoakConfig, out: Path, rss: dict, sizes: list, failed: list[str
 
 def format_report(r: dict) -> str:
     lines = [f"soak: {r['minutes']:g} min, warm-up {r['warmup_s']:.0f} s, stopped by {r['stopped_by']}",
-             f"{'process':<8}{'start MiB':>11}{'end MiB':>10}{'growth MiB':>12}{'peak MiB':>10}"]  # fmt: skip
+             f"{'process':<8}{'start MiB':>11}{'end MiB':>10}{'growth MiB':>12}{'peak MiB':>10}{'trend MiB/min':>15}"]  # fmt: skip
     for role, g in r["memory"].items():
         if g["growth_mib"] is None:
             lines.append(f"{role:<8}{'(too few samples)':>43}")
         else:
-            lines.append(f"{role:<8}{g['start_mib']:>11.1f}{g['end_mib']:>10.1f}{g['growth_mib']:>+12.2f}{g['peak_mib']:>10.1f}")
+            lines.append(f"{role:<8}{g['start_mib']:>11.1f}{g['end_mib']:>10.1f}{g['growth_mib']:>+12.2f}{g['peak_mib']:>10.1f}"
+                         f"{g['trend_mib_per_min']:>+15.2f}")  # fmt: skip
     f = r["file"]
     lines.append(f"run.mcap: {f['final_mib']:.1f} MiB" + (f", {f['mib_per_min']:.2f} MiB/min" if f["mib_per_min"] else ""))
     lines.append(f"netem dropped (not the recorder's): {r['netem_dropped']}")

@@ -1,0 +1,37 @@
+"""glibc allocator settings for a process whose memory must stay flat for hours (the recorder).
+
+Its samples are allocated on Zenoh's threads and freed on the writer's, and each chunk needs
+megabyte buffers. glibc gives every thread its own arena (up to 8 per core) and keeps freed
+pages: over 10-minute soaks the resident size climbed in steps while the Python heap stayed
+flat (tracemalloc: 40.9 → 41.2 MiB from minute 2 to 8). Fewer arenas share freed memory between
+threads, and a trim after each flush returns what is free. Elsewhere than glibc both are no-ops.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from collections.abc import Callable
+
+__all__ = ["limit_arenas", "trimmer"]
+
+_M_ARENA_MAX = -8
+
+
+def _libc():
+    try:
+        libc = ctypes.CDLL(None)
+        return libc if hasattr(libc, "mallopt") and hasattr(libc, "malloc_trim") else None
+    except OSError:
+        return None
+
+
+def limit_arenas(n: int) -> bool:
+    """At most ``n`` malloc arenas from now on (call before threads start); False if not glibc."""
+    libc = _libc()
+    return bool(libc is not None and libc.mallopt(_M_ARENA_MAX, n))
+
+
+def trimmer() -> Callable[[], object] | None:
+    """A call that hands free heap pages back to the kernel, or None where there is none."""
+    libc = _libc()
+    return None if libc is None else lambda: libc.malloc_trim(0)
