@@ -28,6 +28,7 @@ __all__ = [
     "DelayTrace",
     "Fluctuation",
     "PiecewiseLinear",
+    "ProfileFn",
     "RandomWalk",
     "Sine",
     "Square",
@@ -48,15 +49,19 @@ def _out(x, t):
     return float(x) if np.ndim(t) == 0 else np.asarray(x, dtype=float)
 
 
-def _both(scalar: Callable[[float], float], array: Callable) -> DelayFn:
-    """A profile function with a pure-float path: a simulator evaluates it once per packet."""
+class ProfileFn:
+    """A profile function with a pure-float path, ``scalar``: a simulator calls it once per packet."""
 
-    def fn(t):
+    __slots__ = ("array", "scalar")
+
+    def __init__(self, scalar: Callable[[float], float], array: Callable):
+        self.scalar = scalar
+        self.array = array
+
+    def __call__(self, t):
         if isinstance(t, float | int):
-            return scalar(float(t))
-        return array(np.asarray(t, dtype=float))
-
-    return fn
+            return self.scalar(float(t))
+        return self.array(np.asarray(t, dtype=float))
 
 
 @dataclass(frozen=True)
@@ -68,7 +73,7 @@ class Constant:
 
     def build(self, seed: int = 0) -> DelayFn:
         v = float(self.value_s)
-        return _both(lambda t: v, lambda t: np.full(np.shape(t), v))
+        return ProfileFn(lambda t: v, lambda t: np.full(np.shape(t), v))
 
     def bound_s(self) -> float:
         return self.value_s
@@ -85,7 +90,7 @@ class Step:
 
     def build(self, seed: int = 0) -> DelayFn:
         a, b, at = self.before_s, self.after_s, self.at_s
-        return _both(lambda t: a if t < at else b, lambda t: np.where(t < at, a, b))
+        return ProfileFn(lambda t: a if t < at else b, lambda t: np.where(t < at, a, b))
 
     def bound_s(self) -> float:
         return max(self.before_s, self.after_s)
@@ -106,7 +111,7 @@ class Sine:
 
     def build(self, seed: int = 0) -> DelayFn:
         w, m, a = 2 * math.pi / self.period_s, self.mean_s, self.amplitude_s
-        return _both(lambda t: m + a * math.sin(w * t), lambda t: m + a * np.sin(w * t))
+        return ProfileFn(lambda t: m + a * math.sin(w * t), lambda t: m + a * np.sin(w * t))
 
     def bound_s(self) -> float:
         return self.mean_s + self.amplitude_s
@@ -124,7 +129,7 @@ class Square:
 
     def build(self, seed: int = 0) -> DelayFn:
         lo, hi, p, d = self.low_s, self.high_s, self.period_s, self.duty
-        return _both(lambda t: hi if (t % p) < d * p else lo, lambda t: lo + (hi - lo) * _square(t, p, d))
+        return ProfileFn(lambda t: hi if (t % p) < d * p else lo, lambda t: lo + (hi - lo) * _square(t, p, d))
 
     def bound_s(self) -> float:
         return max(self.low_s, self.high_s)
@@ -147,7 +152,7 @@ class StepSine:
 
     def build(self, seed: int = 0) -> DelayFn:
         w, base, step, at, a = 2 * math.pi / self.period_s, self.base_s, self.step_s, self.at_s, self.amplitude_s
-        return _both(
+        return ProfileFn(
             lambda t: base + (step if t >= at else 0.0) + a * math.sin(w * t),
             lambda t: base + step * (t >= at) + a * np.sin(w * t),
         )
@@ -174,7 +179,7 @@ class StepSquare:
 
     def build(self, seed: int = 0) -> DelayFn:
         base, step, at, a, p, d = self.base_s, self.step_s, self.at_s, self.amplitude_s, self.period_s, self.duty
-        return _both(
+        return ProfileFn(
             lambda t: base + (step if t >= at else 0.0) + (a if (t % p) < d * p else 0.0),
             lambda t: base + step * (t >= at) + a * _square(t, p, d),
         )
@@ -210,7 +215,7 @@ class Fluctuation:
         half = (self.high_s - self.low_s) / 2
 
         terms = [(a / norm, w, float(k)) for k, (a, w) in enumerate(zip(amps, ws, strict=True))]
-        return _both(
+        return ProfileFn(
             lambda t: mid + half * sum(a * math.sin(w * t + k) for a, w, k in terms),
             lambda t: mid + half * sum(a * np.sin(w * t + k) for a, w, k in terms),
         )
@@ -302,7 +307,7 @@ class PiecewiseLinear:
     def build(self, seed: int = 0) -> DelayFn:
         ts = np.array([p[0] for p in self.points])
         ds = np.array([p[1] for p in self.points])
-        return _both(lambda t: float(np.interp(t, ts, ds)), lambda t: np.interp(t, ts, ds))
+        return ProfileFn(lambda t: float(np.interp(t, ts, ds)), lambda t: np.interp(t, ts, ds))
 
     def bound_s(self) -> float:
         return max(p[1] for p in self.points)

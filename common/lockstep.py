@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import struct
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -67,7 +68,8 @@ class _Channel:
     def deliver(self, j: int) -> list[WavePacket]:
         out: list[WavePacket] = []
         applied = self.applied
-        applied.clear()
+        if applied:
+            applied.clear()
         if self.fifo:
             q = self.queue
             while q and q[0][0] <= j:
@@ -83,6 +85,12 @@ class _Channel:
         return out
 
 
+def _columns(prefix: str, names: tuple[str, ...], rows: list[bytes]) -> Series:
+    """One series per field from rows of packed float64 (see ``simulate``)."""
+    table = np.frombuffer(bytearray().join(rows), float).reshape(len(rows), len(names))
+    return {f"{prefix}.{name}": table[:, i] for i, name in enumerate(names)}
+
+
 def simulate(sc: Scenario, *, progress: Callable[[float], None] | None = None) -> SimResult:
     """Run the scenario to its end; returns every station field per tick plus the network truth."""
     dt = sc.dt
@@ -93,37 +101,38 @@ def simulate(sc: Scenario, *, progress: Callable[[float], None] | None = None) -
     fwd = _Channel(LinkModel(net.forward, seed=seed, direction="forward"), dt)
     bwd = _Channel(LinkModel(net.backward, seed=seed, direction="backward"), dt)
     n = sc.n_ticks
-    m_rows: list[tuple] = []
-    s_rows: list[tuple] = []
-    truth = np.zeros((n, 2))
+    # telemetry rows are packed as they come: cheaper than converting tuples at the end, and bytes
+    # are not tracked by the garbage collector, which tens of thousands of kept tuples keep busy
+    m_names, s_names = expand_fields(master.fields, sc.run.dof), expand_fields(slave.fields, sc.run.dof)
+    pack_m, pack_s = struct.Struct(f"{len(m_names)}d").pack, struct.Struct(f"{len(s_names)}d").pack
+    m_rows: list[bytes] = []
+    s_rows: list[bytes] = []
+    fwd_delay: list[float] = []
+    bwd_delay: list[float] = []
     tau_f = tau_b = 0.0
     step_m, step_s = master.step, slave.step
+    m_port, s_port, fwd_applied, bwd_applied = master.port, slave.port, fwd.applied, bwd.applied
     report_every = max(1, n // 100)
     for j in range(n):
         pm = step_m(j, bwd.deliver(j))
         ps = step_s(j, fwd.deliver(j))
-        held = slave.port.held
-        if held is not None and held.seq in fwd.applied:
-            tau_f = fwd.applied[held.seq]
-        held = master.port.held
-        if held is not None and held.seq in bwd.applied:
-            tau_b = bwd.applied[held.seq]
-        truth[j, 0] = tau_f
-        truth[j, 1] = tau_b
+        held = s_port.held
+        if held is not None and held.seq in fwd_applied:
+            tau_f = fwd_applied[held.seq]
+        held = m_port.held
+        if held is not None and held.seq in bwd_applied:
+            tau_b = bwd_applied[held.seq]
+        fwd_delay.append(tau_f)
+        bwd_delay.append(tau_b)
         fwd.send(j, pm)
         bwd.send(j, ps)
-        m_rows.append(master.telemetry())
-        s_rows.append(slave.telemetry())
+        m_rows.append(pack_m(*master.telemetry()))
+        s_rows.append(pack_s(*slave.telemetry()))
         if progress is not None and j % report_every == 0:
             progress(j / n)
-    series: Series = {}
-    for prefix, fields, rows in (("master", master.fields, m_rows), ("slave", slave.fields, s_rows)):
-        names = expand_fields(fields, sc.run.dof)
-        arr = np.array(rows, dtype=float)
-        for i, name in enumerate(names):
-            series[f"{prefix}.{name}"] = arr[:, i]
-    series["net.fwd_delay"] = truth[:, 0]
-    series["net.bwd_delay"] = truth[:, 1]
+    series = {**_columns("master", m_names, m_rows), **_columns("slave", s_names, s_rows)}
+    series["net.fwd_delay"] = np.array(fwd_delay)
+    series["net.bwd_delay"] = np.array(bwd_delay)
     packets = {
         name: {
             **dict(ch.model.stats.fates),

@@ -240,11 +240,16 @@ class SequenceGate:
         if self._seen[slot] == seq:
             return self._count("duplicate")
         self._seen[slot] = seq
-        if seq > newest:
-            self.newest = seq
-            self._advance_send_time(seq, p.send_ns)
-            return self._count("newest")
-        return self._count("late")
+        if seq <= newest:
+            return self._count("late")
+        self.newest = seq
+        # the replay threshold advances only with send times consistent with the sequence
+        a, send_ns = self._anchor, p.send_ns
+        if a is None or self._plausible(a[0], a[1], seq, send_ns):
+            if a is not None and send_ns > self.last_send_ns:
+                self.last_send_ns = send_ns
+            self._anchor = (seq, send_ns)
+        return self._count("newest")
 
     def _plausible(self, seq0: int, t0: int, seq: int, t: int) -> bool:
         return seq0 < seq and t0 < t <= t0 + (seq - seq0) * MAX_NS_PER_SEQ
@@ -262,13 +267,6 @@ class SequenceGate:
             return True
         self._candidate = (p.incarnation, p.seq, p.send_ns)
         return False
-
-    def _advance_send_time(self, seq: int, send_ns: int) -> None:
-        a = self._anchor
-        if a is None or self._plausible(a[0], a[1], seq, send_ns):
-            if a is not None:
-                self.last_send_ns = max(self.last_send_ns, send_ns)
-            self._anchor = (seq, send_ns)
 
     def _count(self, verdict: str) -> str:
         counts = self.counts

@@ -8,6 +8,7 @@ state as a flat tuple in ``fields`` order. Transport and clocks are the caller's
 
 from __future__ import annotations
 
+import types
 from collections.abc import Sequence
 
 import numpy as np
@@ -113,9 +114,7 @@ def expand_fields(fields: tuple[str, ...], dof: int) -> tuple[str, ...]:
     return tuple(f"{f}.{i}" if f in _VECTOR_FIELDS else f for f in fields for i in (range(dof) if f in _VECTOR_FIELDS else (0,)))
 
 
-def _flat(values: tuple, dof: int) -> tuple:
-    if dof == 1:
-        return values
+def _flat(values: tuple) -> tuple:
     out: list[float] = []
     for v in values:
         if isinstance(v, np.ndarray):
@@ -125,9 +124,50 @@ def _flat(values: tuple, dof: int) -> tuple:
     return tuple(out)
 
 
+# CPython (3.11) specialises attribute access per code object and for one type at a time: helpers
+# shared by both station classes, stepped alternately by the lockstep simulator, would miss on
+# every other call, so each station class gets its own copy of these (by __init_subclass__)
+_PER_TICK = ("_receive", "_link_lost", "_packet", "_row")
+
+
 class _Station:
+    # slots: a station has more attributes than CPython keeps in a compact instance dict (30), and
+    # with a full dict every ``self.method()`` call in the tick takes the slow, unspecialised path
+    __slots__ = (
+        "W_out",
+        "_hold_on_blackout",
+        "_zero",
+        "_zero_on_silence",
+        "coupler",
+        "dof",
+        "dt",
+        "dt_ns",
+        "energy",
+        "est",
+        "flags",
+        "incarnation",
+        "j",
+        "plant",
+        "port",
+        "sc",
+        "seq",
+        "session",
+        "sigma",
+        "sigma_policy",
+        "t0_ns",
+        "timeout_ticks",
+        "w_out",
+        "z",
+    )
     direction_out: int
     coupler: MasterCoupler | SlaveCoupler
+
+    def __init_subclass__(cls, **kwargs: object) -> None:
+        """Give each station class its own copy of the per-tick helpers (see ``_PER_TICK``)."""
+        super().__init_subclass__(**kwargs)
+        for name in _PER_TICK:
+            f = getattr(_Station, name)
+            setattr(cls, name, types.FunctionType(f.__code__.replace(), f.__globals__, name, f.__defaults__, f.__closure__))
 
     def __init__(self, sc: Scenario, side: str, *, session: str, incarnation: int, t0_ns: int = 0):
         self.sc = sc
@@ -155,26 +195,30 @@ class _Station:
         self.seq = 0
 
     def _receive(self, j: int, arrivals, rx_ns, now: int) -> None:
-        """Admit this tick's packets (``rx_ns``: each one's arrival time, default the tick's); after a
-        silence longer than the link timeout the held wave is zero if the scenario says so."""
+        """Admit this tick's packets (``rx_ns``: each one's arrival time, default the tick's), then
+        update the delay estimate and σ; after a silence longer than the link timeout the held
+        wave is zero if the scenario says so."""
         port = self.port
         if arrivals:
-            for i, p in enumerate(arrivals):
-                port.receive(p, now if rx_ns is None else rx_ns[i])
+            if rx_ns is None:
+                for p in arrivals:
+                    port.receive(p, now)
+            else:
+                for p, rx in zip(arrivals, rx_ns, strict=True):
+                    port.receive(p, rx)
             if port.new_sender:
                 self.coupler.rebase(port)
         elif self._zero_on_silence and port.age_ticks(j) > self.timeout_ticks:
             port.w = self._zero
+        if port.estimator is not None:
+            est = port.estimator.estimate()
+            if est is not self.est:  # σ follows τ̂ when it updates
+                self.est = est
+                self.sigma = self.sigma_policy.update(j * self.dt, est)
 
     def _link_lost(self, j: int, peer_alive: bool) -> bool:
         """The peer is gone (told by the caller), or silent while the scenario says hold on blackout."""
         return not peer_alive or (self._hold_on_blackout and self.port.age_ticks(j) > self.timeout_ticks)
-
-    def _identify(self, j: int) -> None:
-        est = self.port.estimator
-        if est is not None:
-            self.est = est.estimate()
-            self.sigma = self.sigma_policy.update(j * self.dt, self.est)
 
     def _packet(self, j: int, send_ns: int) -> WavePacket:
         self.W_out = self.W_out + self.w_out * self.dt
@@ -196,11 +240,12 @@ class _Station:
         self.seq += 1
         return p
 
-    def _common(self, j: int) -> tuple:
-        port, e, c = self.port, self.energy, self.coupler.compensator
+    def _row(self, a: object, b: object, c: object, d: object) -> tuple:
+        """The telemetry tuple: the common fields, then the side's four (``fields[-4:]``), flat for n DOF."""
+        j, port, e, comp = self.j, self.port, self.energy, self.coupler.compensator
         held, est = port.held, self.est
         age = j - port.last_accept_j if port.last_accept_j >= 0 else 1 << 24
-        return (
+        row = (
             j * self.dt,
             self.plant.x,
             self.plant.v,
@@ -208,8 +253,8 @@ class _Station:
             self.W_out,
             self.coupler.w_used,
             port.W,
-            self._zero if c is None else c.delta,
-            self._zero if c is None else c.correction,
+            self._zero if comp is None else comp.delta,
+            self._zero if comp is None else comp.correction,
             self.sigma,
             est.tau_s,
             est.confidence,
@@ -223,7 +268,12 @@ class _Station:
             0.0 if held is None else held.e_in - held.e_out,
             -1 if held is None else held.seq,
             self.flags,
+            a,
+            b,
+            c,
+            d,
         )
+        return row if self.dof == 1 else _flat(row)
 
     plant: MassDamper
 
@@ -231,6 +281,7 @@ class _Station:
 class MasterStation(_Station):
     """The operator's side: operator model, master device, master coupler, force fade on link loss."""
 
+    __slots__ = ("_fade_step", "_force_limit", "f_fb", "f_op", "fade", "operator", "ref")
     direction_out = M2S
     fields = MASTER_FIELDS
 
@@ -261,12 +312,13 @@ class MasterStation(_Station):
         self.j = j
         now = self.t0_ns + j * self.dt_ns
         self._receive(j, arrivals, rx_ns, now)
-        self._identify(j)
         if self._link_lost(j, peer_alive):
-            self.fade = max(0.0, self.fade - self._fade_step)
+            fade = self.fade - self._fade_step
+            self.fade = fade if fade > 0.0 else 0.0  # max(0, ·) without max(): its call costs 0.2 µs (3.11)
             self.flags = FLAG_FADING
         else:
-            self.fade = min(1.0, self.fade + self._fade_step)
+            fade = self.fade + self._fade_step
+            self.fade = fade if fade < 1.0 else 1.0
             self.flags = 0
         pl = self.plant
         f_fb, self.w_out = self.coupler.step(pl.x, pl.v, self.port, self.sigma)
@@ -278,12 +330,13 @@ class MasterStation(_Station):
         return self._packet(j, now if send_ns is None else send_ns)
 
     def telemetry(self) -> tuple:
-        return _flat((*self._common(self.j), self.ref, self.f_op, self.f_fb, self.fade), self.dof)
+        return self._row(self.ref, self.f_op, self.f_fb, self.fade)
 
 
 class SlaveStation(_Station):
     """The robot's side: slave coupler with the paper's delay identification, robot, environment."""
 
+    __slots__ = ("_contact", "env", "f_act", "f_env", "holding", "v_d", "x_hold")
     direction_out = S2M
     fields = SLAVE_FIELDS
 
@@ -313,7 +366,6 @@ class SlaveStation(_Station):
         self.j = j
         now = self.t0_ns + j * self.dt_ns
         self._receive(j, arrivals, rx_ns, now)
-        self._identify(j)
         pl, s = self.plant, self.sc.slave
         if self._link_lost(j, peer_alive):
             if not self.holding:
@@ -339,4 +391,4 @@ class SlaveStation(_Station):
         return self._packet(j, now if send_ns is None else send_ns)
 
     def telemetry(self) -> tuple:
-        return _flat((*self._common(self.j), self.coupler.x_d, self.v_d, self.f_act, self.f_env), self.dof)
+        return self._row(self.coupler.x_d, self.v_d, self.f_act, self.f_env)

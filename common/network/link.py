@@ -27,11 +27,12 @@ from __future__ import annotations
 
 import heapq
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import Literal
 
-from common.delay_profiles import Constant, DelayProfile, Trace
+from common.delay_profiles import DelayProfile, ProfileFn, Trace
 from common.network.blackouts import BlackoutSchedule
 from common.network.config import LinkConfig
 from common.network.jitter import Jitter
@@ -44,8 +45,9 @@ Fate = Literal["delivered", "loss", "blackout", "queue", "trace-loss"]
 FATES: tuple[Fate, ...] = ("delivered", "loss", "blackout", "queue", "trace-loss")
 
 
-class Decision(NamedTuple):
-    """What happens to one copy of a packet (a named tuple: made once per packet, it must be cheap).
+@dataclass(slots=True)
+class Decision:
+    """What happens to one copy of a packet (a slots class: made once per packet, it must be cheap).
 
     ``planned_delay_s`` is profile + jitter (nan for packets dropped before the delay step:
     blackout, loss, trace-loss); ``due_s`` is the release time, nan unless delivered.
@@ -85,11 +87,9 @@ class LinkStats:
 
 
 def _delay_fn(profile: DelayProfile, seed: int) -> Callable[[float], float]:
-    """The profile as a scalar function; a constant skips the numpy call (3 µs per packet)."""
-    if isinstance(profile, Constant):
-        value = profile.value_s
-        return lambda t: value
-    return profile.build(seed)
+    """The profile as a scalar function: its float path where it has one (no dispatch per packet)."""
+    fn = profile.build(seed)
+    return fn.scalar if isinstance(fn, ProfileFn) else fn
 
 
 def _no_offset(z: float) -> float:
@@ -113,6 +113,41 @@ class _JitterProcess:
 class LinkModel:
     """One direction of the network: call :meth:`admit` for each packet, in arrival order."""
 
+    # slots: more attributes than CPython keeps in a compact instance dict (30); with a full dict,
+    # every ``self.method()`` call per packet takes the slow, unspecialised path
+    __slots__ = (
+        "_auto_packets",
+        "_auto_s",
+        "_blackouts",
+        "_burst",
+        "_byte_rate",
+        "_copy_draws",
+        "_delay",
+        "_dup_draws",
+        "_duplicate",
+        "_fifo",
+        "_hold",
+        "_in_flight",
+        "_in_flight_bytes",
+        "_jitter",
+        "_jitter_draws",
+        "_last_arrival_s",
+        "_last_due_s",
+        "_limit_bytes",
+        "_limit_packets",
+        "_limit_s",
+        "_link_free_s",
+        "_loss",
+        "_loss_draws",
+        "_overhead_bytes",
+        "_trace",
+        "_trace_loss",
+        "cfg",
+        "direction",
+        "seed",
+        "stats",
+    )
+
     def __init__(self, cfg: LinkConfig, *, seed: int, direction: str):
         direction_code(direction)
         self.seed = seed
@@ -124,7 +159,7 @@ class LinkModel:
         self._copy_draws = normals(generator(seed, direction, Impairment.COPY_JITTER))
         self._jitter = _JitterProcess(next(self._jitter_draws))
         self._loss = loss_process(cfg.loss, self._loss_draws)
-        self._in_flight: list[tuple[float, int]] = []  # heap of (due_s, wire bytes)
+        self._in_flight: deque[tuple[float, int]] | list[tuple[float, int]] = deque()  # (due_s, wire bytes), see _configure
         self._in_flight_bytes = 0
         self._link_free_s = -math.inf
         self._last_due_s = -math.inf
@@ -149,7 +184,14 @@ class LinkModel:
         if old is not None and cfg.loss != old.loss:
             self._loss = loss_process(cfg.loss, self._loss_draws, self._loss)
         self._jitter.set_law(cfg.jitter)
+        # in flight, in due order: under fifo ordering dues never decrease, so a deque in admission
+        # order is sorted (popleft is 4× cheaper than heappop); free ordering needs a heap
+        self._fifo = cfg.ordering == "fifo"
+        if self._fifo != isinstance(self._in_flight, deque):
+            self._in_flight = deque(sorted(self._in_flight)) if self._fifo else list(self._in_flight)
         self._hold = cfg.blackouts.policy == "hold"
+        self._duplicate = cfg.duplicate
+        self._overhead_bytes = cfg.overhead_bytes
         self._trace_loss = self._trace if cfg.trace_loss else None
         self._byte_rate = cfg.rate_bps / 8.0
         # automatic limits never shrink: packets planned under an earlier, longer delay are still in flight
@@ -167,14 +209,14 @@ class LinkModel:
         self._last_arrival_s = arrival_s
         stats = self.stats
         stats.packets += 1
-        heap = self._in_flight
-        while heap and heap[0][0] <= arrival_s:
-            self._in_flight_bytes -= heapq.heappop(heap)[1]
+        in_flight = self._in_flight
+        while in_flight and in_flight[0][0] <= arrival_s:
+            self._in_flight_bytes -= in_flight.popleft()[1] if self._fifo else heapq.heappop(in_flight)[1]
 
         jitter = self._jitter
         jitter.z = jitter.rho * jitter.z + jitter.innovation * next(self._jitter_draws)
         lost = self._loss.lost()
-        duplicated = next(self._dup_draws) < self.cfg.duplicate
+        duplicated = next(self._dup_draws) < self._duplicate
 
         send_s = arrival_s
         fate: Fate | None = None
@@ -190,23 +232,25 @@ class LinkModel:
             fate = "trace-loss"
 
         if fate is not None:
+            stats.fates[fate] += 1
             decisions = [Decision(0, fate, math.nan, math.nan)]
+            delivered = False
         else:
             base = self._delay(send_s)
-            wire = size_bytes + self.cfg.overhead_bytes
-            decisions = [self._place(0, arrival_s, send_s, base + jitter.offset(jitter.z), wire)]
+            wire = size_bytes + self._overhead_bytes
+            delay = base + jitter.offset(jitter.z) if jitter.law is not None else base
+            first = self._place(0, arrival_s, send_s, delay, wire)
+            decisions = [first]
+            delivered = first.fate == "delivered"
             if duplicated:
                 stats.copies += 1
                 offset = jitter.offset(next(self._copy_draws)) if jitter.law is not None else 0.0
-                decisions.append(self._place(1, arrival_s, send_s, base + offset, wire))
+                copy = self._place(1, arrival_s, send_s, base + offset, wire)
+                decisions.append(copy)
+                delivered = delivered or copy.fate == "delivered"
             if window_end is not None:
                 stats.held += 1
 
-        fates = stats.fates
-        delivered = False
-        for d in decisions:
-            fates[d.fate] += 1
-            delivered = delivered or d.fate == "delivered"
         if delivered:
             self._burst = 0
         else:
@@ -217,25 +261,32 @@ class LinkModel:
         return decisions
 
     def _place(self, copy: int, arrival_s: float, send_s: float, delay_s: float, wire: int) -> Decision:
-        """Steps 6–9 for one copy: due time, rate, ordering, queue limit."""
+        """Steps 6–9 for one copy: due time, rate, ordering, queue limit; counts the copy's fate."""
         planned = delay_s if delay_s > 0.0 else 0.0
         due = send_s + planned
         if self._byte_rate:
-            due = max(due, self._link_free_s) + wire / self._byte_rate
-        if self.cfg.ordering == "fifo" and due < self._last_due_s:
-            due = self._last_due_s
-        heap = self._in_flight
+            due = (due if due >= self._link_free_s else self._link_free_s) + wire / self._byte_rate
+        last = self._last_due_s
+        if due < last and self._fifo:
+            due = last
+        in_flight = self._in_flight
         if (
-            len(heap) >= self._limit_packets
+            len(in_flight) >= self._limit_packets
             or (self._limit_bytes and self._in_flight_bytes + wire > self._limit_bytes)
             or due - arrival_s > self._limit_s
         ):
+            self.stats.fates["queue"] += 1
             return Decision(copy, "queue", planned, math.nan)
         if self._byte_rate:
             self._link_free_s = due
-        self._last_due_s = max(self._last_due_s, due)
-        heapq.heappush(heap, (due, wire))
+        if due > last:  # max() without max(): its call costs 0.2 µs in Python 3.11
+            self._last_due_s = due
+        if self._fifo:
+            in_flight.append((due, wire))
+        else:
+            heapq.heappush(in_flight, (due, wire))
         self._in_flight_bytes += wire
+        self.stats.fates["delivered"] += 1
         return Decision(copy, "delivered", planned, due)
 
     @property

@@ -8,7 +8,8 @@ numpy call and gives the same sequence whatever the block boundaries.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import itertools
+from collections.abc import Callable, Iterator
 from enum import IntEnum
 
 import numpy as np
@@ -44,16 +45,19 @@ def generator(seed: int, direction: str, impairment: Impairment) -> np.random.Ge
     return np.random.default_rng([seed, direction_code(direction), int(impairment)])
 
 
+def _chained(block: Callable[[], list[float]]) -> Iterator[float]:
+    """Blocks one after another, value by value (chained iterators: next() is cheaper than on a generator)."""
+    return itertools.chain.from_iterable(iter(block, None))
+
+
 def uniforms(rng: np.random.Generator) -> Iterator[float]:
     """Endless uniform draws on [0, 1)."""
-    while True:
-        yield from rng.random(_BLOCK).tolist()
+    return _chained(lambda: rng.random(_BLOCK).tolist())
 
 
 def normals(rng: np.random.Generator) -> Iterator[float]:
     """Endless standard normal draws."""
-    while True:
-        yield from rng.standard_normal(_BLOCK).tolist()
+    return _chained(lambda: rng.standard_normal(_BLOCK).tolist())
 
 
 def profile_seed(seed: int, direction: str) -> int:
