@@ -68,7 +68,8 @@ class _Channel:
     def deliver(self, j: int) -> list[WavePacket]:
         out: list[WavePacket] = []
         applied = self.applied
-        applied.clear()
+        if applied:
+            applied.clear()
         if self.fifo:
             q = self.queue
             while q and q[0][0] <= j:

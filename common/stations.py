@@ -163,14 +163,11 @@ class _Station:
     coupler: MasterCoupler | SlaveCoupler
 
     def __init_subclass__(cls, **kwargs: object) -> None:
-        """Give each station class its own copy of the per-tick helpers it inherits (see ``_PER_TICK``)."""
+        """Give each station class its own copy of the per-tick helpers (see ``_PER_TICK``)."""
         super().__init_subclass__(**kwargs)
         for name in _PER_TICK:
-            if name not in cls.__dict__:
-                f = getattr(cls, name)
-                copy = types.FunctionType(f.__code__.replace(), f.__globals__, name, f.__defaults__, f.__closure__)
-                copy.__kwdefaults__, copy.__annotations__ = f.__kwdefaults__, f.__annotations__
-                setattr(cls, name, copy)
+            f = getattr(_Station, name)
+            setattr(cls, name, types.FunctionType(f.__code__.replace(), f.__globals__, name, f.__defaults__, f.__closure__))
 
     def __init__(self, sc: Scenario, side: str, *, session: str, incarnation: int, t0_ns: int = 0):
         self.sc = sc
