@@ -163,11 +163,12 @@ class _Station:
     coupler: MasterCoupler | SlaveCoupler
 
     def __init_subclass__(cls, **kwargs: object) -> None:
-        """Give each station class its own copy of the per-tick helpers (see ``_PER_TICK``)."""
+        """Give each station class its own copy of the per-tick helpers it inherits (see ``_PER_TICK``)."""
         super().__init_subclass__(**kwargs)
         for name in _PER_TICK:
-            f = getattr(_Station, name)
-            setattr(cls, name, types.FunctionType(f.__code__.replace(), f.__globals__, name, f.__defaults__, f.__closure__))
+            if name not in cls.__dict__:  # a class's own override stays
+                f = getattr(cls, name)
+                setattr(cls, name, types.FunctionType(f.__code__.replace(), f.__globals__, name, f.__defaults__, f.__closure__))
 
     def __init__(self, sc: Scenario, side: str, *, session: str, incarnation: int, t0_ns: int = 0):
         self.sc = sc

@@ -130,23 +130,8 @@ class ScalarImpedance(Impedance):
     def solve_b(self, x: Vec) -> Vec:
         return self._inv_b * x
 
-    # the port equations with the products written out: the same arithmetic as the generic
-    # forms, without their nested calls (the ports run every tick)
     def master_port(self, xdot_m: Vec, v_m: Vec) -> tuple[Vec, Vec]:
         return self.s * xdot_m - v_m, self.b * xdot_m - self.s * v_m
-
-    def slave_velocity(self, u_s: Vec, force_s: Vec, matched: bool = False) -> Vec:
-        if matched:
-            return self._inv_s * u_s - 0.5 * (self._inv_b * force_s)
-        return self._inv_b * (self.s * u_s - force_s)
-
-    def slave_port_force(self, u_s: Vec, xdot_sd: Vec, matched: bool = False) -> Vec:
-        return self.s * u_s - (2.0 if matched else 1.0) * (self.b * xdot_sd)
-
-    def slave_return(self, u_s: Vec, force_s: Vec, matched: bool = False) -> Vec:
-        if matched:
-            return -(self._inv_s * force_s)
-        return u_s - 2.0 * (self._inv_s * force_s)
 
     def pd_solver(self, kp: Vec, kd: Vec, matched: bool = False) -> Callable[[Vec, Vec, Vec], Vec]:
         inv_b = 0.5 * self._inv_b if matched else self._inv_b
