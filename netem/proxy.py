@@ -35,6 +35,7 @@ from netem.core import DIRECTIONS, Copy, Netem, Pair
 from netem.scheduler import ReleaseScheduler, WallClock
 from wavetele import __version__
 from wavetele.realtime import make_io_realtime
+from wavetele.record_barrier import RECORD_WAIT_S, wait_until_recorded
 from wavetele.shutdown import GracefulStop
 from wavetele.zenoh_session import add_zenoh_args, declare_data_publisher, declare_wave_publisher, open_session, zenoh_config
 
@@ -260,6 +261,10 @@ class _Proxy:
         self._meta_pub.put(msgpack.packb(self.meta()))
         self._state_pub.put(msgpack.packb(self.state()))
 
+    def wait_until_recorded(self) -> str:
+        """At the end, before the session closes: until the recorder has everything netem published."""
+        return wait_until_recorded(self.session, self.keys, self._meta_pub, self.meta(), timeout_s=RECORD_WAIT_S)
+
 
 def run(cfg: ProxyConfig, conf: zenoh.Config) -> int:
     """Run the proxy until SIGINT/SIGTERM (a second one exits at once); prints the summary; 0 on a clean stop."""
@@ -284,7 +289,9 @@ def run(cfg: ProxyConfig, conf: zenoh.Config) -> int:
                 stop.event.wait(cfg.report_period_s)
             proxy.stop(drain=cfg.drain)
             proxy.report()
+            recorded = proxy.wait_until_recorded()
             print(format_summary(proxy.state(), drained=cfg.drain), flush=True)
+            print(f"netem: recorder {recorded}", file=sys.stderr, flush=True)
     finally:
         sys.setswitchinterval(switch)
     return 0

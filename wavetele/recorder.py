@@ -36,12 +36,13 @@ from common.keys import SessionKeys
 from wavetele import __version__
 from wavetele.allocator import limit_arenas, trimmer
 from wavetele.mcap_layout import McapSink, alive_payload, kind_of, stamp, suffix_of
+from wavetele.record_barrier import FINAL
 from wavetele.shutdown import GracefulStop
 from wavetele.zenoh_session import add_zenoh_args, declare_data_publisher, open_session, zenoh_config
 
 __all__ = ["RecordConfig", "Recorder", "open_output", "register", "run"]
 
-_VOLATILE_META = ("tick", "t_ns")  # change every second; not a reason to write the metadata again
+_VOLATILE_META = ("tick", "t_ns", FINAL)  # change every second, or only at the end: no reason for new metadata
 
 
 @dataclass(frozen=True)
@@ -116,6 +117,7 @@ class Recorder:
     _meta_latest: dict[str, dict] = field(default_factory=dict)
     _attachments: dict[str, bytes] = field(default_factory=dict)
     _thread: threading.Thread | None = None
+    finals: set[str] = field(default_factory=set)  # nonces of the publishers' final meta records (record_barrier)
 
     # --- Zenoh side: timestamp, enqueue, never block ---------------------------------------
     def _enqueue(self, topic: str, recv_ns: int, data: bytes) -> None:
@@ -133,7 +135,19 @@ class Recorder:
     def on_sample(self, sample: zenoh.Sample) -> None:
         recv_ns = time.time_ns()
         if sample.kind == zenoh.SampleKind.PUT:
-            self._enqueue(str(sample.key_expr), recv_ns, sample.payload.to_bytes())
+            topic, data = str(sample.key_expr), sample.payload.to_bytes()
+            self._enqueue(topic, recv_ns, data)
+            if "/meta/" in topic:  # once a second per process: cheap enough to read here
+                self._note_final(data)
+
+    def _note_final(self, data: bytes) -> None:
+        """A publisher's last meta record: from now on the status confirms it has everything before it."""
+        try:
+            nonce = msgpack.unpackb(data, raw=False).get(FINAL)
+        except Exception:  # malformed meta is recorded as it is; it confirms nothing
+            return
+        if isinstance(nonce, str):
+            self.finals.add(nonce)
 
     def on_alive(self, sample: zenoh.Sample) -> None:
         self._enqueue(str(sample.key_expr), time.time_ns(), alive_payload(sample.kind == zenoh.SampleKind.PUT))
@@ -141,7 +155,7 @@ class Recorder:
     def status(self) -> dict:
         return {"out": str(self.cfg.out), "received": self.received, "written": sum(self.sink.counts.values()),
                 "dropped": self.dropped, "queued": len(self.queue), "high_water": self.high_water, "flushes": self.flushes,
-                "error": self.error, "per_key": dict(self.sink.counts)}  # fmt: skip
+                "error": self.error, "per_key": dict(self.sink.counts), "finals": sorted(self.finals)}  # fmt: skip
 
     def on_status(self, query: zenoh.Query) -> None:
         query.reply(query.key_expr, json.dumps(self.status()).encode())

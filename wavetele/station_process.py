@@ -40,6 +40,7 @@ from wavetele.clocksync import ClockResponder, ClockSync
 from wavetele.pacing import Pacer, SystemClock
 from wavetele.ratelog import RateLimitedLog
 from wavetele.realtime import make_io_realtime, make_realtime
+from wavetele.record_barrier import RECORD_WAIT_S, wait_until_recorded
 from wavetele.shutdown import GracefulStop
 from wavetele.sim_cmd import apply_overrides
 from wavetele.zenoh_session import add_zenoh_args, declare_data_publisher, declare_wave_publisher, open_session
@@ -267,6 +268,9 @@ def run_station(cfg: StationProcessConfig, zconf: zenoh.Config) -> int:
             sync.stop()
             for entity in (sub, responder.queryable, token):
                 entity.undeclare()
+        recorded = wait_until_recorded(zs, keys, meta_pub, meta, timeout_s=RECORD_WAIT_S)
+        if recorded.startswith("not"):
+            say(f"the recorder lags: its file may lack this process's last messages ({recorded})")
         summary = {
             "role": cfg.role,
             "stopped_by": stop.signal_name or "end",
@@ -277,6 +281,7 @@ def run_station(cfg: StationProcessConfig, zconf: zenoh.Config) -> int:
             "clock_offset_ns": state["offset"],
             "clock_rtt_ns": sync.estimate.rtt_ns if sync.estimate else None,
             "scheduling": f"SCHED_FIFO {cfg.rt_priority}" if not rt else f"normal ({rt})",
+            "recorded": recorded,
         }
     if cfg.summary_json:
         cfg.summary_json.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")

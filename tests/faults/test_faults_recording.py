@@ -3,6 +3,9 @@
 * SIGINT or SIGTERM to ``wavetele run`` mid-run: the run stops its children in order, the
   recorder finishes the file (summary, chunk index, statistics), metrics.json is written and
   the exit code is 130; nothing the stations sent before the stop is missing from the file.
+* A recorder that lags at the end of the run (frozen for 2 s around the stations' last tick):
+  the stations and netem wait for it to confirm their last record before they close, so
+  nothing is missing.
 * A full disk at start (``run.mcap`` is ``/dev/full``): the run fails at once, saying so.
 * An output folder that cannot be made: a clear error (exit 2), no traceback.
 
@@ -13,8 +16,10 @@ test_faults_process.py, where the recovered file is also the evidence for the ne
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
+import time
 
 import pytest
 from mcap.reader import make_reader
@@ -61,6 +66,32 @@ def test_a_signal_to_run_leaves_a_finished_indexed_recording(tmp_path, sig):
         assert rec.channels[rec.topic(key)].count == summary_json["sent"] > 2000, key
     assert metrics["processes_failed"] == []
     assert children(session) == {}, "a child outlived the run"
+
+
+@pytest.mark.timeout(180)
+def test_a_recorder_that_lags_at_the_end_still_gets_every_packet(tmp_path):
+    """The recorder frozen from 0.8 s before the stations' last tick until 1.2 s after it: before the
+    stations and netem wait for it at their end, each station's last ~500 packets never reached the file."""
+    duration, frozen_s = 8.0, 2.0
+    sc_path = write_scenario(tmp_path / "r.toml", duration)
+    out, session = tmp_path / "run", "faults-lag"
+    with stopped_at_exit(start_cli_run(sc_path, out, session, log=tmp_path / "run.log"), session) as run:
+        kids = wait_children(session, ("master", "slave", "netem", "record"))
+        sleep_until(start_ns_of(kids["master"][1]), duration - 0.8)
+        os.kill(kids["record"][0], signal.SIGSTOP)
+        try:
+            time.sleep(frozen_s)
+        finally:
+            os.kill(kids["record"][0], signal.SIGCONT)
+        code = run.wait(timeout=120)
+    log = (tmp_path / "run.log").read_text()
+    assert code == 0, log
+    rec = Recording(out / "run.mcap")
+    for role, key in (("master", "m2s/sent"), ("slave", "s2m/sent")):
+        summary_json = json.loads((out / f"{role}.summary.json").read_text())
+        assert summary_json["recorded"].startswith("confirmed in"), summary_json["recorded"]
+        assert rec.channels[rec.topic(key)].count == summary_json["sent"] == round(duration * 1000), key
+    assert "netem: recorder confirmed in" in (out / "logs" / "netem.log").read_text()
 
 
 @pytest.mark.timeout(120)
