@@ -54,11 +54,19 @@ def _fade_figures(master: dict[str, np.ndarray], t_kill: int) -> dict:
     lost = _first_ns(m, m["peer_alive"] == 0)
     faded = _first_ns(m, m["fade"] == 0.0)
     assert lost is not None and faded is not None, "the master never noticed"
-    after = m["t_ns"] >= faded
-    assert np.all(m["f_feedback"][after & (m["peer_alive"] == 0)] == 0.0), "force after the fade"
+    _no_force_once_faded(m)
     ramp = m["fade"][(m["t_ns"] >= lost) & (m["t_ns"] <= faded)]
     assert np.all(np.diff(ramp) <= 0) and len(set(ramp.tolist())) > 10, "a ramp, not a jump"
     return {"detect_ms": (lost - t_kill) / 1e6, "fade_ms": (faded - lost) / 1e6, "kill_to_zero_ms": (faded - t_kill) / 1e6}
+
+
+def _no_force_once_faded(m: dict[str, np.ndarray]) -> None:
+    """In every stretch without the peer, no force once the fade has had its time: a restarted slave that
+    stalls while it starts (seen on a busy machine) is lost again and fades again, from where it was."""
+    edges = np.flatnonzero(np.diff(np.r_[0, (m["peer_alive"] == 0).astype(np.int8), 0]))
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        t, f = m["t_ns"][a:b], m["f_feedback"][a:b]
+        assert np.all(f[t - t[0] >= FADE_MS * 1e6] == 0.0), f"force {FADE_MS:g} ms after the peer was lost at {t[0]}"
 
 
 def _rest_figures(slave: dict[str, np.ndarray], t_kill: int, settle_s: float = 2.0) -> dict:
