@@ -129,7 +129,8 @@ class Square:
 
     def build(self, seed: int = 0) -> DelayFn:
         lo, hi, p, d = self.low_s, self.high_s, self.period_s, self.duty
-        return ProfileFn(lambda t: hi if (t % p) < d * p else lo, lambda t: lo + (hi - lo) * _square(t, p, d))
+        on = d * p
+        return ProfileFn(lambda t: hi if (t % p) < on else lo, lambda t: lo + (hi - lo) * _square(t, p, d))
 
     def bound_s(self) -> float:
         return max(self.low_s, self.high_s)
@@ -179,8 +180,9 @@ class StepSquare:
 
     def build(self, seed: int = 0) -> DelayFn:
         base, step, at, a, p, d = self.base_s, self.step_s, self.at_s, self.amplitude_s, self.period_s, self.duty
+        on = d * p
         return ProfileFn(
-            lambda t: base + (step if t >= at else 0.0) + (a if (t % p) < d * p else 0.0),
+            lambda t: base + (step if t >= at else 0.0) + (a if (t % p) < on else 0.0),
             lambda t: base + step * (t >= at) + a * _square(t, p, d),
         )
 

@@ -68,8 +68,7 @@ class _Channel:
     def deliver(self, j: int) -> list[WavePacket]:
         out: list[WavePacket] = []
         applied = self.applied
-        if applied:
-            applied.clear()
+        applied.clear()
         if self.fifo:
             q = self.queue
             while q and q[0][0] <= j:

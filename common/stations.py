@@ -168,7 +168,9 @@ class _Station:
         for name in _PER_TICK:
             if name not in cls.__dict__:  # a class's own override stays
                 f = getattr(cls, name)
-                setattr(cls, name, types.FunctionType(f.__code__.replace(), f.__globals__, name, f.__defaults__, f.__closure__))
+                copy = types.FunctionType(f.__code__.replace(), f.__globals__, name, f.__defaults__, f.__closure__)
+                copy.__kwdefaults__, copy.__annotations__ = f.__kwdefaults__, f.__annotations__
+                setattr(cls, name, copy)
 
     def __init__(self, sc: Scenario, side: str, *, session: str, incarnation: int, t0_ns: int = 0):
         self.sc = sc

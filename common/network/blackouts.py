@@ -110,6 +110,11 @@ class BlackoutSchedule:
         self._windows = iter_windows(cfg, seed=seed, direction=direction)
         self._start, self._end = next(self._windows, (math.inf, math.inf))
 
+    @property
+    def empty(self) -> bool:
+        """No window left: nothing is blacked out from now on."""
+        return self._start == math.inf
+
     def end_if_inside(self, t: float) -> float | None:
         """The end of the window holding ``t``, or None when ``t`` is outside every window."""
         if t < self._start:

@@ -28,7 +28,7 @@ from __future__ import annotations
 import heapq
 import math
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -36,7 +36,7 @@ from common.delay_profiles import DelayProfile, ProfileFn, Trace
 from common.network.blackouts import BlackoutSchedule
 from common.network.config import LinkConfig
 from common.network.jitter import Jitter
-from common.network.loss import loss_process
+from common.network.loss import LossProcess, loss_process
 from common.network.streams import Impairment, direction_code, generator, normals, profile_seed, uniforms
 
 __all__ = ["FATES", "Decision", "Fate", "LinkModel", "LinkStats"]
@@ -90,6 +90,17 @@ def _delay_fn(profile: DelayProfile, seed: int) -> Callable[[float], float]:
     """The profile as a scalar function: its float path where it has one (no dispatch per packet)."""
     fn = profile.build(seed)
     return fn.scalar if isinstance(fn, ProfileFn) else fn
+
+
+def _loss_process(cfg: LinkConfig, draws: Iterator[float], previous: LossProcess | None) -> LossProcess | None:
+    """The loss process, None without a loss model: then there is nothing to ask per packet."""
+    return None if cfg.loss.kind == "none" else loss_process(cfg.loss, draws, previous)
+
+
+def _blackout_schedule(cfg: LinkConfig, seed: int, direction: str) -> BlackoutSchedule | None:
+    """The blackout schedule, None when it has no window: then there is nothing to ask per packet."""
+    schedule = BlackoutSchedule(cfg.blackouts, seed=seed, direction=direction)
+    return None if schedule.empty else schedule
 
 
 def _no_offset(z: float) -> float:
@@ -158,7 +169,7 @@ class LinkModel:
         self._jitter_draws = normals(generator(seed, direction, Impairment.JITTER))
         self._copy_draws = normals(generator(seed, direction, Impairment.COPY_JITTER))
         self._jitter = _JitterProcess(next(self._jitter_draws))
-        self._loss = loss_process(cfg.loss, self._loss_draws)
+        self._loss = _loss_process(cfg, self._loss_draws, None)
         self._in_flight: deque[tuple[float, int]] | list[tuple[float, int]] = deque()  # (due_s, wire bytes), see _configure
         self._in_flight_bytes = 0
         self._link_free_s = -math.inf
@@ -180,9 +191,9 @@ class LinkModel:
             self._delay = _delay_fn(cfg.delay, profile_seed(self.seed, self.direction))
             self._trace = cfg.delay.trace() if isinstance(cfg.delay, Trace) else None
         if old is None or cfg.blackouts != old.blackouts:
-            self._blackouts = BlackoutSchedule(cfg.blackouts, seed=self.seed, direction=self.direction)
+            self._blackouts = _blackout_schedule(cfg, self.seed, self.direction)
         if old is not None and cfg.loss != old.loss:
-            self._loss = loss_process(cfg.loss, self._loss_draws, self._loss)
+            self._loss = _loss_process(cfg, self._loss_draws, self._loss)
         self._jitter.set_law(cfg.jitter)
         # in flight, in due order: under fifo ordering dues never decrease, so a deque in admission
         # order is sorted (popleft is 4× cheaper than heappop); free ordering needs a heap
@@ -215,12 +226,12 @@ class LinkModel:
 
         jitter = self._jitter
         jitter.z = jitter.rho * jitter.z + jitter.innovation * next(self._jitter_draws)
-        lost = self._loss.lost()
+        lost = self._loss is not None and self._loss.lost()
         duplicated = next(self._dup_draws) < self._duplicate
 
         send_s = arrival_s
         fate: Fate | None = None
-        window_end = self._blackouts.end_if_inside(arrival_s)
+        window_end = None if self._blackouts is None else self._blackouts.end_if_inside(arrival_s)
         if window_end is not None:
             if self._hold:
                 send_s = window_end
