@@ -187,6 +187,7 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
         monitor = Monitor(session, keys)
         start_ns = time.time_ns() + 5_000_000_000
         kids = _children(cfg, endpoint, start_ns)
+        stop.before_exit = lambda: kill_all(kids)
         try:
             for k in kids:
                 k.start()
@@ -240,6 +241,12 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
 
 class _Abort(Exception):
     """Start-up failed; stop whatever did start."""
+
+
+def kill_all(kids: list[Child]) -> None:
+    """At a second signal: no child outlives the orchestrator that exits at once."""
+    for k in kids:
+        k.signal(signal.SIGKILL)
 
 
 def _stop_all(kids: list[Child]) -> None:

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
 import threading
+from collections.abc import Callable
 
 __all__ = ["GracefulStop"]
 
@@ -17,6 +19,7 @@ class GracefulStop:
         self.name = name
         self.event = threading.Event()
         self.signal_name = ""
+        self.before_exit: Callable[[], object] | None = None  # an orchestrator's: kill the children it started
         self._previous: dict[int, object] = {}
 
     def is_set(self) -> bool:
@@ -29,6 +32,9 @@ class GracefulStop:
         if self.event.is_set():
             sys.stderr.write(f"{self.name}: second {signal.Signals(signum).name}, exiting now\n")
             sys.stderr.flush()
+            if self.before_exit is not None:
+                with contextlib.suppress(Exception):  # exiting now matters more
+                    self.before_exit()
             os._exit(128 + signum)
         self.signal_name = signal.Signals(signum).name
         self.event.set()

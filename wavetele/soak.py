@@ -33,7 +33,7 @@ import zenoh
 
 from common.keys import SessionKeys
 from common.scenario import scenario_from_dict
-from wavetele.run import READY_TIMEOUT_S, Child, Monitor, RunConfig, _children, _stop_all, free_port
+from wavetele.run import READY_TIMEOUT_S, Child, Monitor, RunConfig, _children, _stop_all, free_port, kill_all
 from wavetele.shutdown import GracefulStop
 from wavetele.tomlout import dumps
 
@@ -148,6 +148,7 @@ def run_soak(cfg: SoakConfig) -> tuple[int, dict]:
         monitor = Monitor(zs, SessionKeys(session))
         start_ns = time.time_ns() + 5_000_000_000
         kids: list[Child] = _children(rc, endpoint, start_ns)
+        stop.before_exit = lambda: kill_all(kids)
         try:
             for k in kids:
                 k.start()

@@ -6,6 +6,7 @@
 * A recorder that lags at the end of the run (frozen for 2 s around the stations' last tick):
   the stations and netem wait for it to confirm their last record before they close, so
   nothing is missing.
+* A second SIGINT to ``wavetele run``: it exits at once, and kills its children first.
 * A full disk at start (``run.mcap`` is ``/dev/full``): the run fails at once, saying so.
 * An output folder that cannot be made: a clear error (exit 2), no traceback.
 
@@ -24,6 +25,7 @@ import time
 import pytest
 from mcap.reader import make_reader
 
+from tests.e2e.procs import wait_for
 from tests.faults.runs import (
     ROOT,
     WAVETELE,
@@ -66,6 +68,23 @@ def test_a_signal_to_run_leaves_a_finished_indexed_recording(tmp_path, sig):
         assert rec.channels[rec.topic(key)].count == summary_json["sent"] > 2000, key
     assert metrics["processes_failed"] == []
     assert children(session) == {}, "a child outlived the run"
+
+
+@pytest.mark.timeout(120)
+def test_a_second_signal_to_run_exits_at_once_and_no_child_outlives_it(tmp_path):
+    """Impatience (Ctrl-C twice) must not leave real-time loops spinning on their own."""
+    sc_path = write_scenario(tmp_path / "r.toml", 30.0)
+    session = "faults-twice"
+    with stopped_at_exit(start_cli_run(sc_path, tmp_path / "run", session, log=tmp_path / "run.log"), session) as run:
+        kids = wait_children(session, ("master", "slave", "netem", "record"))
+        sleep_until(start_ns_of(kids["master"][1]), 1.0)
+        run.send_signal(signal.SIGINT)
+        time.sleep(0.05)
+        run.send_signal(signal.SIGINT)
+        code = run.wait(timeout=30)
+        wait_for(lambda: children(session) == {}, 5.0, "every child gone")  # before stopped_at_exit cleans up
+    assert code == 128 + signal.SIGINT, (tmp_path / "run.log").read_text()[-2000:]
+    assert "second SIGINT, exiting now" in (tmp_path / "run.log").read_text()
 
 
 @pytest.mark.timeout(180)
