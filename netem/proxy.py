@@ -32,6 +32,7 @@ from common.network import NetworkConfig
 from common.scenario import load_scenario
 from netem.control import apply_update, get_config, set_config
 from netem.core import DIRECTIONS, Copy, Netem, Pair
+from netem.outbox import PacedOutbox
 from netem.scheduler import ReleaseScheduler, WallClock
 from wavetele import __version__
 from wavetele.realtime import make_io_realtime
@@ -48,6 +49,8 @@ SPIN_US = 300.0  # measured: 200 µs left idle p99 at 230–420 µs (wake-ups la
 POLL_US = 200.0
 QUEUE_SAMPLES = 100_000  # Zenoh-side queue per pair (100 s at 1 kHz): a full one would block Zenoh's thread
 MAX_QUEUED_NS = 1_000_000_000  # an ingress stamp older than this (or in the future) is not trusted
+TRUTH_PER_S = 5000.0  # truth records a second at most (2.5 × a 1 kHz run's two directions): a flush's burst
+TRUTH_BURST = 50  # is spread over about two seconds instead of overflowing the recorder's link (outbox)
 
 
 @dataclass(frozen=True)
@@ -126,6 +129,7 @@ class _Proxy:
         self._error_kinds: set[str] = set()
         self._control_lock = threading.Lock()
         self._truth_pub = declare_data_publisher(session, self.keys.truth)
+        self._truth_out = PacedOutbox(self._truth_pub.put, self.now, rate_per_s=TRUTH_PER_S, burst=TRUTH_BURST)
         self._state_pub = declare_data_publisher(session, self.keys.netem_state)
         self._meta_pub = declare_data_publisher(session, self.keys.meta("netem"))
         self._outs = {p.target: declare_wave_publisher(session, p.target) for p in cfg.pairs}
@@ -153,9 +157,10 @@ class _Proxy:
         for sub in self._subs:
             sub.undeclare()  # the queue keeps what it holds
         self.netem.abandoned(self.scheduler.stop(drain=drain))
+        self._truth_out.flush()
 
     def _truth(self, record: dict[str, Any]) -> None:
-        self._truth_pub.put(msgpack.packb(record))
+        self._truth_out.append(msgpack.packb(record))
 
     def _release(self, batch: list[Copy]) -> None:
         """Hand every due copy to Zenoh; the books (truth, histograms) wait for ``_poll``."""
@@ -168,6 +173,7 @@ class _Proxy:
         """Until ``deadline_ns``: the books of released copies, then arrivals, one per pair in turn.
         True if work is left."""
         now, books, released, arrive = self.now, self._books, self.netem.released, self.netem.arrive
+        self._truth_out.send_due()
         while books:
             if now() >= deadline_ns:
                 return True
@@ -254,6 +260,8 @@ class _Proxy:
             "config_hash": self.netem.config_hash,
             "errors": self.errors,
             "foreign_stamps": self.foreign_stamps,
+            "truth_queued": len(self._truth_out),
+            "truth_queue_high_water": self._truth_out.high_water,
             "directions": self.netem.summary(),
         }
 
