@@ -55,9 +55,6 @@ class RecordConfig:
     # until the file's summary (≈ 1.4 KiB): at 256 KiB a 1 kHz run made 7 a second, 0.5 MiB a minute
     chunk_kib: int = 4096
     min_free_mib: float = 64.0  # refuse to start with less free disk than this
-    # how long the writer may hold the GIL while a Zenoh thread waits to hand over a sample (Python's
-    # default 5 ms): at 80 000 msg/s offered, 5 ms let 23–30 k of 240 k die in Zenoh's queues, 100 µs none
-    switch_interval_us: float = 100.0
     overwrite: bool = False  # replace an existing file
     duration_s: float | None = None  # stop by itself after this long (None: until a signal)
     quiet: bool = False
@@ -278,7 +275,6 @@ def _strings(d: dict) -> dict[str, str]:
 def run(cfg: RecordConfig, zconf: zenoh.Config) -> int:
     """Record until a signal (or ``duration_s``); returns the exit code. The file is finished on every way out."""
     limit_arenas(2)  # before the writer and Zenoh start their threads
-    sys.setswitchinterval(cfg.switch_interval_us / 1e6)  # a process of its own: nothing to restore
     sink = open_output(cfg)
     keys = SessionKeys(cfg.session)
     say = (lambda msg: None) if cfg.quiet else (lambda msg: print(msg, flush=True))
