@@ -10,6 +10,7 @@ burst over a second or two while the wave packets themselves still leave at once
 
 from __future__ import annotations
 
+import time
 from collections import deque
 from collections.abc import Callable
 
@@ -54,8 +55,13 @@ class PacedOutbox:
             tokens -= 1.0
         self._tokens = tokens
 
-    def flush(self) -> None:
-        """Everything still queued, now (at the end, before the session closes)."""
+    def flush(self, timeout_s: float, sleep: Callable[[float], object] = time.sleep) -> None:
+        """Everything still queued, at the rate while ``timeout_s`` lasts, then the rest at once
+        (at the end, before the session closes: all at once is the burst this is here to avoid)."""
+        deadline = self._now() + timeout_s * 1e9
+        while self._queue and self._now() < deadline:
+            self.send_due()
+            sleep(0.001)
         q, put = self._queue, self._put
         while q:
             put(q.popleft())

@@ -51,6 +51,7 @@ QUEUE_SAMPLES = 100_000  # Zenoh-side queue per pair (100 s at 1 kHz): a full on
 MAX_QUEUED_NS = 1_000_000_000  # an ingress stamp older than this (or in the future) is not trusted
 TRUTH_PER_S = 5000.0  # truth records a second at most (2.5 × a 1 kHz run's two directions): a flush's burst
 TRUTH_BURST = 50  # is spread over about two seconds instead of overflowing the recorder's link (outbox)
+TRUTH_FLUSH_S = 3.0  # at the stop, still paced for this long (15 000 records), then the rest at once
 
 
 @dataclass(frozen=True)
@@ -157,7 +158,7 @@ class _Proxy:
         for sub in self._subs:
             sub.undeclare()  # the queue keeps what it holds
         self.netem.abandoned(self.scheduler.stop(drain=drain))
-        self._truth_out.flush()
+        self._truth_out.flush(TRUTH_FLUSH_S)
 
     def _truth(self, record: dict[str, Any]) -> None:
         self._truth_out.append(msgpack.packb(record))

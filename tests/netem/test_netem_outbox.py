@@ -34,8 +34,18 @@ def test_a_burst_leaves_at_the_rate_in_order_and_complete():
     clock.t += 10**9  # a long pause refills only up to the burst
     box.send_due()
     assert len(sent) == 20 and len(box) == 80 and box.high_water == 100
-    box.flush()
-    assert sent == [bytes([i]) for i in range(100)] and len(box) == 0
+    box.flush(0.02, sleep=lambda s: setattr(clock, "t", clock.t + round(s * 1e9)))  # 20 ms paced: 20 more
+    assert sent == [bytes([i]) for i in range(100)] and len(box) == 0  # and then the rest at once
+
+
+def test_the_flush_at_the_end_keeps_the_pace_while_its_time_lasts():
+    box, sent, clock = _outbox(rate=1000.0, burst=5)
+    for i in range(100):
+        box.append(bytes([i]))
+    times = []
+    box.flush(1.0, sleep=lambda s: (times.append(len(sent)), setattr(clock, "t", clock.t + round(s * 1e9))))
+    assert sent == [bytes([i]) for i in range(100)]
+    assert times[0] == 5 and times[50] <= 56  # the burst, then one a millisecond
 
 
 def test_a_steady_stream_below_the_rate_is_not_delayed():
