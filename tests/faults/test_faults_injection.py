@@ -85,8 +85,12 @@ def test_hostile_packets_at_1khz_are_counted_by_reason_and_change_nothing(tmp_pa
     # the recorder kept every packet on the slave's input key: netem's deliveries and the attacker's. The
     # attacker is this test's own Zenoh session, outside the system: once one of its 5 906 packets (a 2–6 KiB
     # "too-large" one) reached the slave but not the recorder, so its part is allowed one per thousand
-    delivered = sum(1 for r in rec.maps("netem/truth") if r.get("dir") == "forward" and r.get("fate") == "delivered")
+    # netem's deliveries as netem counts them (its last state, as the soak does), not as truth records: those
+    # are recorded too, and under load whole bursts of them miss the recorder (94 per direction in a fresh-clone CI run)
+    delivered = rec.maps("netem/state")[-1]["directions"]["forward"]["fates"]["delivered"]
+    truth = sum(1 for r in rec.maps("netem/truth") if r.get("dir") == "forward" and r.get("fate") == "delivered")
     recorded, injected = rec.channels[rec.topic("m2s/recv")].count, sum(sent.values())
+    report("injection-recording", recorded=recorded, delivered=delivered, injected=injected, truth_records=truth)
     assert 0 <= delivered + injected - recorded <= injected // 1000, (recorded, delivered, injected)
     assert rec.metadata["recording"]["dropped_queue_full"] == "0"
 
