@@ -3,7 +3,7 @@
 netem's truth stream (one record per packet, for the recorder alone) comes in bursts: a
 hold-and-flush blackout releases 3 s of packets at once, 6 000 wave packets and 6 000 truth
 records within milliseconds, more than the transmit queue of a link to a recorder that is
-slow for a moment holds, so DROP lost truth records (in CI, on a busy machine). Each record
+slow for a moment holds, so DROP lost truth records (a fresh-clone test run: 3 648 of > 5 900). Each record
 carries its own times, so sending it a little later changes nothing; a token bucket spreads a
 burst over a second or two while the wave packets themselves still leave at once.
 """
