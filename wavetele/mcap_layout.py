@@ -25,9 +25,9 @@ from typing import IO
 
 import msgpack
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import CompressionType, Writer
 
 from wavetele import __version__
+from wavetele.mcap_writer import ChunkedWriter
 
 __all__ = [
     "ALIVE_SCHEMA",
@@ -149,13 +149,12 @@ class McapSink:
     spec: Callable[[str, bytes], ChannelSpec] = msgpack_spec
     chunk_size: int = 256 * 1024
     counts: dict[str, int] = field(default_factory=dict)
-    _writer: Writer = field(init=False, repr=False)
+    _writer: ChunkedWriter = field(init=False, repr=False)
     _channels: dict[str, int] = field(default_factory=dict, repr=False)
     _schemas: dict[str, int] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
-        self._writer = Writer(self.output, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library=LIBRARY)
+        self._writer = ChunkedWriter(self.output, chunk_size=self.chunk_size, library=LIBRARY)
 
     @classmethod
     def create(cls, path: Path, **kw) -> McapSink:

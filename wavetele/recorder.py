@@ -43,6 +43,9 @@ from wavetele.zenoh_session import add_zenoh_args, declare_data_publisher, open_
 __all__ = ["RecordConfig", "Recorder", "open_output", "register", "run"]
 
 _VOLATILE_META = ("tick", "t_ns", FINAL)  # change every second, or only at the end: no reason for new metadata
+# the writer's nap when the queue is empty; at 0.5 ms its wake-ups and GIL hand-overs cost the
+# recorder 7 µs of CPU per message at 8 000 msg/s (measured), at 5 ms they are gone
+_IDLE_S = 0.005
 
 
 @dataclass(frozen=True)
@@ -181,7 +184,7 @@ class Recorder:
             except IndexError:
                 if self._stopping.is_set():
                     return
-                time.sleep(0.0005)
+                time.sleep(_IDLE_S)
             else:
                 write(topic, recv_ns, data)
             now = time.monotonic()
