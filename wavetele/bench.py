@@ -7,7 +7,7 @@ Sections: ``id`` (delay-identification cost per tick: recursive O(L) update vs a
 re-correlation vs FFT), ``sim`` (simulator speed as a multiple of real time), ``loops``
 (master and slave loop lateness at 1 kHz with netem and the recorder running, and the same
 without the recorder), ``latency`` (one-way latency through the stack vs raw Zenoh),
-``netem`` (release lateness and model cost), ``recorder`` (throughput limit), ``replay``
+``netem`` (release lateness and model cost), ``recorder`` (throughput limit, CPU per message), ``replay``
 (timing error).
 """
 
@@ -244,6 +244,7 @@ _LAYOUT = {
             ("written_wave", "written", "d"),
             ("dropped_queue_full", "queue drops", "d"),
             ("queue_high_water", "queue high water", "d"),
+            ("cpu_us_per_msg", "CPU µs/msg", ".1f"),
             ("complete", "complete", "s"),
         ],
     ),

@@ -4,7 +4,8 @@
   zstd) sustains, in-process, without Zenoh.
 * :func:`recorder_throughput`: a real ``wavetele record`` process fed by a publisher in this
   process at rising rates; the limit is the highest rate it records completely (nothing
-  dropped from its queue and nothing lost on the way).
+  dropped from its queue and nothing lost on the way), and at each rate the recorder's CPU
+  time per message (what it takes from the loops on a small machine).
 * :func:`replay_timing`: ``wavetele replay`` of a synthetic 1 kHz session (≈ 8000 msg/s)
   into a recorder at rate 1: timing error (actual − deadline) p50/p99/max.
 
@@ -157,7 +158,7 @@ def recorder_throughput(rates: tuple[float, ...] = (2_000, 5_000, 10_000, 20_000
             with recorder_process(Path(tmp) / "bench.mcap", session, endpoint, "--queue", str(queue_size)) as proc, \
                     open_session(local_zenoh_config(session, connect=[endpoint])) as zs:  # fmt: skip
                 wait_ready(zs, session, proc)
-                t0 = time.perf_counter()
+                t0, cpu0 = time.perf_counter(), _cpu_s(proc.pid)
                 sent = _blast(zs, session, rate, seconds)
                 offered = sent / (time.perf_counter() - t0)
                 status, last, settle = None, -1, time.monotonic() + 10
@@ -167,13 +168,22 @@ def recorder_throughput(rates: tuple[float, ...] = (2_000, 5_000, 10_000, 20_000
                         break
                     last = status["received"] if status else -1
                     time.sleep(0.2)
+                cpu = _cpu_s(proc.pid) - cpu0  # the settling's queries cost a few ms against seconds of intake
             wave = sum(n for k, n in (status or {}).get("per_key", {}).items() if kind_of(k) == "wave")
             rows.append({"offered_msgs_per_s": rate, "published_msgs_per_s": offered, "published": sent,
                          "received": (status or {}).get("received"), "written_wave": wave,
                          "dropped_queue_full": (status or {}).get("dropped"), "queue_high_water": (status or {}).get("high_water"),
+                         "cpu_us_per_msg": cpu / sent * 1e6 if sent else None,
                          "complete": bool(status) and status["dropped"] == 0 and wave == sent})  # fmt: skip
     complete = [r["offered_msgs_per_s"] for r in rows if r["complete"]]
     return {"queue_size": queue_size, "seconds": seconds, "rows": rows, "limit_msgs_per_s": max(complete) if complete else 0.0}
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds a process has used so far (``/proc/<pid>/stat``)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def replay_timing(seconds: float = 3.0, rate: float = 1.0) -> dict:

@@ -5,14 +5,19 @@ Samples go out in log-time order (when the recorder received them) or publish-ti
 at an absolute deadline (sleep until ~200 µs before, then spin: lateness never accumulates).
 ``--remap wavetele/run1/=wavetele/replay1/`` rewrites key prefixes so a replay never mixes
 with live traffic; without it samples go out on their recorded keys (to drive a live
-process). The recorder's own ``meta/record`` is not replayed; liveliness records (``alive/*``)
-only with ``--tokens``, which declares and undeclares the recorded tokens at their times (a
-live slave only follows a master whose token it sees). Wave keys use the control publisher
+process). The recorder's own ``meta/record`` and an earlier replay's ``meta/replay`` are not
+replayed; liveliness records (``alive/*``) only with ``--tokens``, which declares and
+undeclares the recorded tokens at their times (a live slave only follows a master whose
+token it sees). Wave keys use the control publisher
 (real-time priority), everything else the data publisher.
 
 ``--start-paused`` declares every publisher, then waits for Enter (on a terminal) or a
 SIGUSR1 (``kill -USR1 <pid>``, the pid is printed) before the first sample. The closing
 report gives the achieved rate and the timing error (actual − deadline) p50/p99/max.
+
+At the end, before its session closes (which would drop what still waits to be sent), the
+replay publishes a final ``meta/replay`` record into each session it replayed into and waits
+until that session's recorders confirm it (``wavetele.record_barrier``; ``recorded`` in the report).
 """
 
 from __future__ import annotations
@@ -31,15 +36,17 @@ import numpy as np
 import zenoh
 
 from common.config import ConfigError
+from common.keys import ROOT, SessionKeys
 from wavetele.mcap_layout import kind_of
 from wavetele.pacing import Clock, Pacer
+from wavetele.record_barrier import RECORD_WAIT_S, wait_until_recorded
 from wavetele.recording import Recording, select_topics
 from wavetele.shutdown import GracefulStop
 from wavetele.zenoh_session import add_zenoh_args, declare_data_publisher, declare_wave_publisher, open_session, zenoh_config
 
 __all__ = ["ReplayConfig", "ReplayReport", "load_schedule", "register", "remap_key", "run"]
 
-NEVER_REPLAYED = ("meta/record",)  # the recorder's own meta: no recorder is replayed
+NEVER_REPLAYED = ("meta/record", "meta/replay")  # the recorder's and an earlier replay's own meta
 TOKENS = ("alive/*",)  # liveliness records: replayed as tokens with --tokens
 MAX_TIMING_SAMPLES = 5_000_000  # timing errors kept for the report (a looping replay runs forever)
 
@@ -84,11 +91,12 @@ class ReplayReport:
     error_us_p99: float
     error_us_max: float
     stopped_by: str
+    recorded: str  # per session replayed into: did its recorders confirm the end (wavetele.record_barrier)
 
     def line(self) -> str:
         return (f"replay: {self.messages} messages on {self.keys} keys in {self.wall_s:.2f} s ({self.loops} pass(es)): "
                 f"{self.achieved_rate:.0f} msg/s (schedule {self.intended_rate:.0f}); timing error p50 {self.error_us_p50:.1f} µs, "
-                f"p99 {self.error_us_p99:.1f} µs, max {self.error_us_max:.0f} µs")  # fmt: skip
+                f"p99 {self.error_us_p99:.1f} µs, max {self.error_us_max:.0f} µs; recorded: {self.recorded}")  # fmt: skip
 
 
 def remap_key(key: str, rules: tuple[tuple[str, str], ...]) -> str:
@@ -214,6 +222,7 @@ def run(cfg: ReplayConfig, zconf: zenoh.Config) -> ReplayReport:
             if not cfg.loop:
                 break
         wall = (clock.now_ns() - started) / 1e9
+        recorded = _wait_for_recorders(zs, keys)
         for entity in (*pubs.values(), *tokens.values()):
             entity.undeclare()
     err_us = np.array(errors or [0], dtype=float) / 1e3
@@ -222,7 +231,23 @@ def run(cfg: ReplayConfig, zconf: zenoh.Config) -> ReplayReport:
                         achieved_rate=sent / wall if wall > 0 else 0.0,
                         intended_rate=(len(schedule) - 1) / (span / cfg.rate) if span > 0 else 0.0,
                         error_us_p50=float(p50), error_us_p99=float(p99), error_us_max=float(err_us.max()),
-                        stopped_by=stop.signal_name or "end")  # fmt: skip
+                        stopped_by=stop.signal_name or "end", recorded=recorded)  # fmt: skip
+
+
+def _wait_for_recorders(zs: zenoh.Session, keys: list[str]) -> str:
+    """A final ``meta/replay`` into each wavetele session among ``keys``, confirmed by its recorders."""
+    sessions = sorted({k.split("/")[1] for k in keys if k.startswith(f"{ROOT}/") and k.count("/") >= 2})
+    outcomes = []
+    for name in sessions:
+        try:
+            session_keys = SessionKeys(name)
+        except ValueError:  # remapped to a key that is not a session's: nothing records it as one
+            continue
+        pub = declare_data_publisher(zs, session_keys.meta("replay"))
+        meta = {"role": "replay", "session": name, "pid": os.getpid()}
+        outcomes.append(f"{name} {wait_until_recorded(zs, session_keys, pub, meta, timeout_s=RECORD_WAIT_S)}")
+        pub.undeclare()
+    return ", ".join(outcomes) or "no session"
 
 
 def register(sub) -> None:

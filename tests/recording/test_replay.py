@@ -15,7 +15,7 @@ from wavetele.mcap_synth import digest
 from wavetele.recording import Recording
 from wavetele.replay import ReplayConfig, load_schedule, parse_remap, remap_key
 
-NOT_REPLAYED = ["alive/*", "meta/record"]
+NOT_REPLAYED = ["alive/*", "meta/record", "meta/replay"]  # the recorder's own, the replay's own
 
 
 def test_schedule_log_order_window_and_remap():
@@ -90,6 +90,7 @@ def test_replay_into_a_fresh_recorder_gives_the_same_counts_and_bytes(procs, tmp
     assert _counts_and_digests(out, NOT_REPLAYED) == want
     r = json.loads(report.read_text())
     assert r["messages"] == total and r["loops"] == 1
+    assert r["recorded"].startswith("replay1 confirmed in "), r["recorded"]
     assert r["wall_s"] == pytest.approx(r["span_s"], abs=0.2)
 
 
