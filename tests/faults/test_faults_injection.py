@@ -9,8 +9,9 @@ far-ahead sequence numbers — as much traffic as the master itself. Then:
   under its own reason, exactly as many as were sent;
 * the slave keeps tracking: the delay-aligned error during the attack stays under 2 cm (p99),
   or within twice that of the clean seconds before and after it;
-* the recording holds the attack: ``m2s/recv`` has at least 80 % of netem's delivered copies + the injected
-  packets and no more (netem's link to the recorder loses bursts under this load: an open problem).
+* the recording holds the attack: ``m2s/recv`` has at least 95 % of netem's delivered copies + the
+  injected packets and no more (usually all of them; netem's link to the recorder still loses a
+  burst now and then under this load: an open problem, docs/faults.md).
 """
 
 from __future__ import annotations
@@ -83,16 +84,16 @@ def test_hostile_packets_at_1khz_are_counted_by_reason_and_change_nothing(tmp_pa
     assert np.all(np.isfinite(series["slave.x"])) and np.all(np.isfinite(series["slave.f_actuator"]))
 
     # the recorder kept the slave's input key: netem's deliveries (as netem counts them, its last state) and the
-    # attacker's packets. Not all of them: with the test's attacker and analysis on the 2 cores beside four busy
-    # processes, netem's link to the recorder loses bursts (recv and truth alike; 0 to 14 % of this key in today's
-    # runs, 0 in the soak and in the stations' own streams, which test_faults_network checks exactly). An open
-    # problem (docs/faults.md); the bound here says the attack itself was recorded and nothing was invented.
+    # attacker's packets. Since the recorder's CPU per message fell by 40 % (2026-12-15) all of them in 9 of 10
+    # runs; in the tenth netem's link to the recorder lost 163 of them (0.8 %) and 941 truth records. Before
+    # that change it lost 0–14 % of this key in most runs. Open (docs/faults.md); the stations' and netem's
+    # streams are checked exactly in test_faults_network and in the soak.
     delivered = rec.maps("netem/state")[-1]["directions"]["forward"]["fates"]["delivered"]
     truth = sum(1 for r in rec.maps("netem/truth") if r.get("dir") == "forward" and r.get("fate") == "delivered")
     recorded, injected = rec.channels[rec.topic("m2s/recv")].count, sum(sent.values())
     report("injection-recording", recorded=recorded, delivered=delivered, injected=injected, truth_records=truth,
            shortfall=delivered + injected - recorded)  # fmt: skip
-    assert 0.8 * (delivered + injected) <= recorded <= delivered + injected, (recorded, delivered, injected)
+    assert 0.95 * (delivered + injected) <= recorded <= delivered + injected, (recorded, delivered, injected)
     assert rec.metadata["recording"]["dropped_queue_full"] == "0"
 
     # and the run's own analysis of that recording neither crashes nor is lost

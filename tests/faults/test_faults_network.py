@@ -23,6 +23,7 @@ recording is also complete: every packet the stations sent is in it.
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -174,11 +175,26 @@ def test_the_energy_observers_report_is_in_the_metrics(faulted):
         assert {"e_in", "e_out", "e_wave_sent"} <= set(faulted["tb"].__dict__[role])
 
 
-def test_the_recording_holds_every_packet_the_stations_sent(faulted):
+def test_the_recording_holds_every_packet_the_stations_sent_and_what_netem_delivered(faulted):
     rec, m = faulted["rec"], faulted["res"].metrics
     assert rec.metadata["recording"]["dropped_queue_full"] == "0"
     for role, key in (("master", "m2s/sent"), ("slave", "s2m/sent")):
         assert rec.channels[rec.topic(key)].count == m[role]["sent"], key
+    # netem's own count (its last state record) against its two streams in the file: one packet per delivery, one
+    # truth record per fate of each copy. All of them in 5 of 6 runs since the recorder's CPU per message fell by
+    # 40 % (2026-12-15; before, about 5 % of truth was lost in every run); netem's link to the recorder still loses
+    # a burst now and then (docs/faults.md), so the bound is 95 % and the figures are reported
+    truth = Counter((r.get("dir"), r.get("fate")) for r in rec.maps("netem/truth"))
+    figures = {}
+    for direction, key in (("forward", "m2s/recv"), ("backward", "s2m/recv")):
+        fates = rec.maps("netem/state")[-1]["directions"][direction]["fates"]
+        recorded, records = rec.channels[rec.topic(key)].count, sum(n for (d, _), n in truth.items() if d == direction)
+        figures[direction] = {"delivered": fates["delivered"], "recorded": recorded, "fates": sum(fates.values()),
+                              "truth_records": records}  # fmt: skip
+    report("network-faults-recording", **figures)
+    for direction, f in figures.items():
+        assert 0.95 * f["delivered"] <= f["recorded"] <= f["delivered"], (direction, f)
+        assert 0.95 * f["fates"] <= f["truth_records"] <= f["fates"], (direction, f)
 
 
 OFFSET_PHASES = ("blackout-drop", "blackout-hold", "delay-step-6s")  # the faults after which an offset used to show
