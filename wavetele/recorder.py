@@ -107,7 +107,10 @@ class Recorder:
     cfg: RecordConfig
     sink: McapSink
     queue: deque = field(default_factory=deque)
-    received: int = 0
+    # samples taken in; each counter has one writer, because the sample and liveliness callbacks
+    # may run on different threads and ``+= 1`` from two threads can lose an increment
+    samples: int = 0
+    alive_changes: int = 0
     dropped: int = 0
     high_water: int = 0
     flushes: int = 0
@@ -131,14 +134,18 @@ class Recorder:
                 self.dropped += 1
             return
         q.append((topic, recv_ns, data))
-        self.received += 1
         if n >= self.high_water:
             self.high_water = n + 1
+
+    @property
+    def received(self) -> int:
+        return self.samples + self.alive_changes
 
     def on_sample(self, sample: zenoh.Sample) -> None:
         recv_ns = time.time_ns()
         if sample.kind == zenoh.SampleKind.PUT:
             topic, data = str(sample.key_expr), sample.payload.to_bytes()
+            self.samples += 1
             self._enqueue(topic, recv_ns, data)
             if "/meta/" in topic:  # once a second per process: cheap enough to read here
                 self._note_final(data)
@@ -153,6 +160,7 @@ class Recorder:
             self.finals.add(nonce)
 
     def on_alive(self, sample: zenoh.Sample) -> None:
+        self.alive_changes += 1
         self._enqueue(str(sample.key_expr), time.time_ns(), alive_payload(sample.kind == zenoh.SampleKind.PUT))
 
     def status(self) -> dict:
