@@ -34,7 +34,7 @@ import zenoh
 from common.config import ConfigError
 from common.keys import SessionKeys
 from wavetele import __version__
-from wavetele.allocator import limit_arenas, reexec_with_malloc, trimmer
+from wavetele.allocator import limit_arenas, trimmer
 from wavetele.mcap_layout import McapSink, alive_payload, kind_of, stamp, suffix_of
 from wavetele.record_barrier import FINAL
 from wavetele.shutdown import GracefulStop
@@ -336,7 +336,6 @@ def register(sub) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    reexec_with_malloc("wavetele.cli", "record")  # before anything is opened (see wavetele.allocator)
     zconf = zenoh_config(args)
     out = args.out or Path("recordings") / f"{args.session}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
     if args.duration is not None and args.duration <= 0:
