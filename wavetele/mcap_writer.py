@@ -1,7 +1,7 @@
 """A chunked, indexed MCAP writer whose cost per message is one ``struct.pack`` (the recorder's hot path).
 
 mcap's own ``Writer`` builds a ``Message`` dataclass, updates its statistics and appends an index
-tuple for every message: 5.9 µs per wave packet here, two thirds of the recorder's writer thread.
+tuple for every message: 5.9 µs per wave packet here, two thirds of the writer thread's work.
 This writer packs the Message record straight into the open chunk and keeps each channel's
 message index as a flat ``array('Q')`` of (log time, offset) pairs, from which the chunk's
 times, the index records and the statistics are all derived when the chunk closes.

@@ -44,7 +44,7 @@ __all__ = ["RecordConfig", "Recorder", "open_output", "register", "run"]
 
 _VOLATILE_META = ("tick", "t_ns", FINAL)  # change every second, or only at the end: no reason for new metadata
 # the writer's nap when the queue is empty; at 0.5 ms its wake-ups and GIL hand-overs cost the
-# recorder 7 µs of CPU per message at 8 000 msg/s (measured), at 5 ms they are gone
+# recorder 7 µs of CPU per message at 8 000 msg/s (0.24 context switches per message; 0.04 at 5 ms)
 _IDLE_S = 0.005
 
 
