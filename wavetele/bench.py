@@ -7,8 +7,8 @@ Sections: ``id`` (delay-identification cost per tick: recursive O(L) update vs a
 re-correlation vs FFT), ``sim`` (simulator speed as a multiple of real time), ``loops``
 (master and slave loop lateness at 1 kHz with netem and the recorder running, and the same
 without the recorder), ``latency`` (one-way latency through the stack vs raw Zenoh),
-``netem`` (release lateness and model cost), ``recorder`` (throughput limit, CPU per message), ``replay``
-(timing error).
+``netem`` (release lateness and model cost), ``writer`` (the recorder's MCAP writer vs
+mcap's), ``recorder`` (throughput limit, CPU per message), ``replay`` (timing error).
 """
 
 from __future__ import annotations
@@ -127,7 +127,7 @@ def _table(title: str, columns: list[tuple[str, str, str]], rows: list[dict]) ->
     return "\n".join(lines)
 
 
-SECTIONS = ("id", "sim", "loops", "latency", "netem", "recorder", "replay")
+SECTIONS = ("id", "sim", "loops", "latency", "netem", "writer", "recorder", "replay")
 
 
 def register(sub) -> None:
@@ -161,6 +161,12 @@ def _cpus() -> int:
     import os
 
     return os.cpu_count() or 1
+
+
+def _writer(args: argparse.Namespace) -> list[dict]:
+    from wavetele.mcap_bench import writer_cost
+
+    return writer_cost()
 
 
 def _recorder(args: argparse.Namespace) -> list[dict]:
@@ -204,6 +210,7 @@ _RUNNERS: dict[str, Callable[[argparse.Namespace], list[dict] | dict[str, list[d
     "loops": _loops,
     "latency": _latency,
     "netem": _netem,
+    "writer": _writer,
     "recorder": _recorder,
     "replay": _replay,
 }
@@ -235,6 +242,10 @@ _LAYOUT = {
             ("fft_over_recursive", "FFT/rec.", ".1f"),
             ("naive_over_recursive", "naive/rec.", ".0f"),
         ],
+    ),
+    "writer": (
+        "Recorder writer thread, in-process, 1 kHz-like mix: µs per message (median of 3, alternating)",
+        [("step", "step", "s"), ("us_per_msg", "µs/msg", ".2f"), ("over_chunked_writer", "× ChunkedWriter", ".1f")],
     ),
     "recorder": (
         "Recorder throughput: offered wave packets per second, one publisher process",

@@ -1,7 +1,7 @@
 """Benchmarks of recording and replay, for ``wavetele bench`` (return dicts, print nothing).
 
-* :func:`writer_throughput`: messages/s the writer thread's work (stamp + MCAP write +
-  zstd) sustains, in-process, without Zenoh.
+* :func:`writer_cost`: µs per message of the writer thread's steps, in-process, without Zenoh:
+  reading the stamp, and writing (chunks, zstd, indexes) with our writer and with mcap's.
 * :func:`recorder_throughput`: a real ``wavetele record`` process fed by a publisher in this
   process at rising rates; the limit is the highest rate it records completely (nothing
   dropped from its queue and nothing lost on the way), and at each rate the recorder's CPU
@@ -21,18 +21,21 @@ import json
 import os
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import zenoh
+from mcap.writer import CompressionType, Writer
 
 from common.keys import SessionKeys
 from common.packets import WavePacket, encode
-from wavetele.mcap_layout import McapSink, kind_of, stamp
+from wavetele.mcap_layout import kind_of, stamp
+from wavetele.mcap_writer import ChunkedWriter
 from wavetele.zenoh_session import add_zenoh_args, declare_wave_publisher, open_session, zenoh_argv, zenoh_config
 
 __all__ = [
@@ -44,7 +47,7 @@ __all__ = [
     "recorder_throughput",
     "replay_timing",
     "wait_ready",
-    "writer_throughput",
+    "writer_cost",
 ]
 
 
@@ -106,21 +109,46 @@ def wait_ready(zs: zenoh.Session, session: str, proc: subprocess.Popen, timeout_
     raise TimeoutError("recorder not ready")
 
 
-def writer_throughput(n: int = 200_000) -> dict:
-    """Messages/s of stamp + write + compression for a 1 kHz-like mix (half wave packets, half telemetry-sized)."""
-    sink = McapSink(io.BytesIO())
+CHUNK = 4 << 20  # the recorder's chunk size
+
+
+def writer_cost(n: int = 100_000, repeats: int = 3) -> list[dict]:
+    """µs per message of the recorder writer's steps on a 1 kHz-like mix (half wave packets, half telemetry-sized):
+    reading the stamp, and writing with our ChunkedWriter or with mcap's Writer (medians, alternating)."""
     packet = encode(WavePacket("bench", 0, 1, 0, 0, time.time_ns(), 0.1, 0.2))
-    state = packet * 4  # telemetry maps are about four times a packet; what they hold does not change the cost much
-    topics = [("wavetele/bench/m2s/sent", packet), ("wavetele/bench/state/master", state)]
-    kinds = [kind_of(t) for t, _ in topics]
-    start = time.perf_counter()
-    for i in range(n):
-        topic, data = topics[i & 1]
-        publish, seq = stamp(kinds[i & 1], data, i)
-        sink.write(topic, i, data, publish, seq)
-    sink.finish()
-    elapsed = time.perf_counter() - start
-    return {"messages": n, "seconds": elapsed, "msgs_per_s": n / elapsed, "us_per_msg": elapsed / n * 1e6}
+    mix = [("wavetele/bench/m2s/sent", packet), ("wavetele/bench/state/master", packet * 4)]  # telemetry ≈ 4 packets
+    kinds = [kind_of(t) for t, _ in mix]
+
+    def stamps() -> None:
+        for i in range(n):
+            stamp(kinds[i & 1], mix[i & 1][1], i)
+
+    def writes(make) -> Callable[[], None]:
+        def run() -> None:
+            w = make(io.BytesIO())
+            ids = [w.register_channel(t, "msgpack", 0) for t, _ in mix]
+            for i in range(n):
+                w.add_message(ids[i & 1], i, mix[i & 1][1], i, i)
+            w.finish()
+
+        return run
+
+    def mcaps(out: io.BytesIO) -> Writer:
+        w = Writer(out, chunk_size=CHUNK, compression=CompressionType.ZSTD)
+        w.start(profile="", library="bench")
+        return w
+
+    cases = {"stamp (msgpack)": stamps, "write: ChunkedWriter": writes(lambda out: ChunkedWriter(out, chunk_size=CHUNK)),
+             "write: mcap Writer": writes(mcaps)}  # fmt: skip
+    times: dict[str, list[float]] = {k: [] for k in cases}
+    for _ in range(repeats):
+        for name, fn in cases.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append((time.perf_counter() - t0) / n * 1e6)
+    ours = statistics.median(times["write: ChunkedWriter"])
+    return [{"step": k, "us_per_msg": statistics.median(v), "over_chunked_writer": statistics.median(v) / ours}
+            for k, v in times.items()]  # fmt: skip
 
 
 def _blast(zs: zenoh.Session, session: str, rate: float, seconds: float) -> int:

@@ -38,6 +38,7 @@ __all__ = [
     "alive_payload",
     "kind_of",
     "msgpack_spec",
+    "session_of",
     "stamp",
     "suffix_of",
 ]
@@ -57,10 +58,22 @@ ALIVE_SCHEMA = {
 }
 
 
-def suffix_of(topic: str) -> str:
-    """The key below ``wavetele/<session>/`` (the whole topic if it is not one of ours; a leading ``/`` is ignored)."""
+def _ours(topic: str) -> list[str] | None:
+    """``[root, session, rest]`` of a ``wavetele/<session>/<rest>`` topic (a leading ``/`` is ignored), else None."""
     parts = topic.lstrip("/").split("/", 2)
-    return parts[2] if len(parts) == 3 and parts[0] == "wavetele" else topic
+    return parts if len(parts) == 3 and parts[0] == "wavetele" else None
+
+
+def suffix_of(topic: str) -> str:
+    """The key below ``wavetele/<session>/`` (the whole topic if it is not one of ours)."""
+    parts = _ours(topic)
+    return topic if parts is None else parts[2]
+
+
+def session_of(topic: str) -> str | None:
+    """The ``<session>`` of a ``wavetele/<session>/…`` topic, None if it is not one of ours."""
+    parts = _ours(topic)
+    return None if parts is None else parts[1]
 
 
 def kind_of(topic: str) -> str:

@@ -35,11 +35,12 @@ from mcap.records import (
     SummaryOffset,
 )
 
-__all__ = ["MAGIC", "ChunkedWriter"]
+from wavetele.mcap_open import MAGIC
 
-MAGIC = b"\x89MCAP0\r\n"
+__all__ = ["ChunkedWriter"]
+
 _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
-_MESSAGE_FIXED = 22  # the Message record's bytes before its data
+_MESSAGE_FIXED = _MESSAGE.size - 9  # the record's length counts what follows its opcode and length fields
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, record length, start, end, uncompressed size, uncompressed crc
 _INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel id, entries' byte length
 _COMPRESSION = b"zstd"
@@ -66,7 +67,6 @@ class ChunkedWriter:
         self._metadata_indexes: list[MetadataIndex] = []
         self._attachment_indexes: list[AttachmentIndex] = []
         self._message_counts: dict[int, int] = {}
-        self._message_start = self._message_end = 0
         self._out = RecordBuilder()
         self._write(MAGIC)
         Header(profile=profile, library=library).write(self._out)
@@ -127,7 +127,8 @@ class ChunkedWriter:
         stats = Statistics(message_count=sum(self._message_counts.values()), schema_count=len(self._schemas),
                            channel_count=len(self._channels), attachment_count=len(self._attachment_indexes),
                            metadata_count=len(self._metadata_indexes), chunk_count=len(self._chunk_indexes),
-                           message_start_time=self._message_start, message_end_time=self._message_end,
+                           message_start_time=min((c.message_start_time for c in self._chunk_indexes), default=0),
+                           message_end_time=max((c.message_end_time for c in self._chunk_indexes), default=0),
                            channel_message_counts=self._message_counts)  # fmt: skip
         groups = ((Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, self._channels), (Opcode.STATISTICS, [stats]),
                   (Opcode.CHUNK_INDEX, self._chunk_indexes), (Opcode.ATTACHMENT_INDEX, self._attachment_indexes),
@@ -183,9 +184,6 @@ class ChunkedWriter:
                                               message_index_length=self._pos - chunk_start - chunk_length,
                                               compression=_COMPRESSION.decode(), compressed_size=len(compressed),
                                               uncompressed_size=len(data)))  # fmt: skip
-        first = len(self._chunk_indexes) == 1
-        self._message_start = start if first else min(self._message_start, start)
-        self._message_end = end if first else max(self._message_end, end)
 
     def _write_out(self) -> None:
         self._write(self._out.end())

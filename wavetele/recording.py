@@ -31,7 +31,7 @@ import numpy as np
 from common.config import ConfigError
 from common.packets import decode
 from common.scenario import Scenario, scenario_from_dict
-from wavetele.mcap_layout import kind_of, suffix_of
+from wavetele.mcap_layout import kind_of, session_of, suffix_of
 from wavetele.mcap_open import RecordingError, guard, open_indexed
 
 __all__ = ["ChannelInfo", "RawMessage", "Record", "Recording", "decode_value", "select_topics"]
@@ -131,8 +131,7 @@ class Recording:
                 self.metadata[m.name] = dict(m.metadata)  # a later record of the same name wins
             self.attachments: dict[str, bytes] = {a.name: a.data for a in guard(self.path, reader.iter_attachments())}
         self._cache: dict[str, list[RawMessage]] | None = None
-        ours = [t.lstrip("/") for t in self.channels if t.lstrip("/").startswith("wavetele/") and t.count("/") >= 2]
-        sessions = Counter(t.split("/")[1] for t in ours)
+        sessions = Counter(s for s in map(session_of, self.channels) if s is not None)
         self.session: str = sessions.most_common(1)[0][0] if sessions else ""
 
     @property

@@ -36,8 +36,8 @@ import numpy as np
 import zenoh
 
 from common.config import ConfigError
-from common.keys import ROOT, SessionKeys
-from wavetele.mcap_layout import kind_of
+from common.keys import SessionKeys
+from wavetele.mcap_layout import kind_of, session_of
 from wavetele.pacing import Clock, Pacer
 from wavetele.record_barrier import RECORD_WAIT_S, wait_until_recorded
 from wavetele.recording import Recording, select_topics
@@ -236,7 +236,7 @@ def run(cfg: ReplayConfig, zconf: zenoh.Config) -> ReplayReport:
 
 def _wait_for_recorders(zs: zenoh.Session, keys: list[str]) -> str:
     """A final ``meta/replay`` into each wavetele session among ``keys``, confirmed by its recorders."""
-    sessions = sorted({k.split("/")[1] for k in keys if k.startswith(f"{ROOT}/") and k.count("/") >= 2})
+    sessions = sorted({s for s in map(session_of, keys) if s is not None})
     outcomes = []
     for name in sessions:
         try:
