@@ -12,9 +12,15 @@ from __future__ import annotations
 import ctypes
 from collections.abc import Callable
 
-__all__ = ["limit_arenas", "trimmer"]
+__all__ = ["heap_stats", "limit_arenas", "trimmer"]
 
 _M_ARENA_MAX = -8
+# struct mallinfo2 (glibc ≥ 2.33): every field a size_t, summed over all arenas
+_MALLINFO2 = ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks", "keepcost")
+
+
+class _Mallinfo2(ctypes.Structure):
+    _fields_ = [(name, ctypes.c_size_t) for name in _MALLINFO2]
 
 
 def _libc():
@@ -35,3 +41,17 @@ def trimmer() -> Callable[[], object] | None:
     """A call that hands free heap pages back to the kernel, or None where there is none."""
     libc = _libc()
     return None if libc is None else lambda: libc.malloc_trim(0)
+
+
+def heap_stats() -> dict[str, int] | None:
+    """Bytes of the C heap in use, free but kept, and in separate mappings (``mallinfo2``), or None where there is none.
+
+    Tells a leak (in use grows) from fragmentation (free grows) when the resident size climbs.
+    """
+    libc = _libc()
+    fn = getattr(libc, "mallinfo2", None) if libc is not None else None
+    if fn is None:
+        return None
+    fn.restype = _Mallinfo2
+    m = fn()
+    return {"in_use": m.uordblks, "free": m.fordblks, "mmapped": m.hblkhd, "arena": m.arena}

@@ -6,7 +6,7 @@ what it is for). While it runs, every ``--sample-s`` seconds it reads each proce
 memory (``VmRSS`` in ``/proc/<pid>/status``) and the size of ``run.mcap``. At the end:
 
 * **memory**: per process, growth from the end of the warm-up (``--warmup-s``) to the end (median of
-  the last three samples minus median of the first three after warm-up); must stay below
+  the last 2 minutes' samples minus median of the first 2 minutes' after warm-up); must stay below
   ``--max-growth-mib`` (5 MiB); beside it the least-squares trend in MiB/min over all those samples;
 * **file growth**: MiB per minute, and the final size;
 * **accounting**, every count must match exactly: packets each station sent (its summary) =
@@ -33,6 +33,7 @@ import zenoh
 
 from common.keys import SessionKeys
 from common.scenario import scenario_from_dict
+from wavetele.mcap_bench import query_status
 from wavetele.run import READY_TIMEOUT_S, Child, Monitor, RunConfig, _children, _stop_all, free_port, kill_all
 from wavetele.shutdown import GracefulStop
 from wavetele.tomlout import dumps
@@ -55,10 +56,11 @@ def soak_scenario(minutes: float, *, rate_hz: float, delay_ms: float, jitter_ms:
     }  # fmt: skip
 
 
-def rss_kib(pid: int) -> int | None:
+def rss_kib(pid: int, field: str = "VmRSS") -> int | None:
+    """A resident-size line of ``/proc/<pid>/status`` in KiB: ``VmRSS``, or its parts ``RssAnon``, ``RssFile``."""
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
+            if line.startswith(f"{field}:"):
                 return int(line.split()[1])
     except (OSError, ValueError):
         return None
@@ -114,18 +116,29 @@ class SoakConfig:
         self.quiet = args.quiet
 
 
-def _growth(samples: list[tuple[float, int]], warmup_s: float) -> dict:
-    """The bound's end-to-end growth, and beside it the least-squares trend over every sample after the
-    warm-up: a backlog swings the recorder's size by several MiB, which three samples at each end catch."""
+_WINDOW_S = 120.0
+
+
+def _growth(samples: list[tuple[float, float]], warmup_s: float) -> dict:
+    """End-to-end growth after the warm-up: the median of the last window's samples minus that of the first.
+
+    Windows of up to 2 minutes, because the recorder's size swings with whatever waits in Zenoh and in
+    its ring. In soak M (10 min) its per-minute medians stayed within 99.3–104.6 MiB, yet the
+    median of three samples at each end read +14.8 MiB. A steady leak still shows whole: over
+    10 minutes two windows 2 minutes wide lie 6 minutes apart. Beside it the least-squares trend.
+    """
     after = [(t, kib) for t, kib in samples if t >= warmup_s]
     if len(after) < 6:
         return {"samples": len(after), "start_mib": None, "end_mib": None, "growth_mib": None, "peak_mib": None,
-                "trend_mib_per_min": None}  # fmt: skip
-    mib = [kib / 1024 for _, kib in after]
-    start, end = statistics.median(mib[:3]), statistics.median(mib[-3:])
-    trend = statistics.linear_regression([t for t, _ in after], mib).slope * 60.0
-    return {"samples": len(after), "start_mib": start, "end_mib": end, "growth_mib": end - start, "peak_mib": max(mib),
-            "trend_mib_per_min": trend}  # fmt: skip
+                "trend_mib_per_min": None, "window_s": None}  # fmt: skip
+    t0, t1 = after[0][0], after[-1][0]
+    window = min(_WINDOW_S, 0.25 * (t1 - t0))
+    first = [kib / 1024 for t, kib in after if t <= t0 + window] or [after[0][1] / 1024]
+    last = [kib / 1024 for t, kib in after if t >= t1 - window] or [after[-1][1] / 1024]
+    start, end = statistics.median(first), statistics.median(last)
+    trend = statistics.linear_regression([t for t, _ in after], [kib / 1024 for _, kib in after]).slope * 60.0
+    return {"samples": len(after), "start_mib": start, "end_mib": end, "growth_mib": end - start,
+            "peak_mib": max(kib / 1024 for _, kib in after), "trend_mib_per_min": trend, "window_s": window}  # fmt: skip
 
 
 def run_soak(cfg: SoakConfig) -> tuple[int, dict]:
@@ -143,6 +156,7 @@ def run_soak(cfg: SoakConfig) -> tuple[int, dict]:
     say = (lambda *a: None) if cfg.quiet else (lambda *a: print(*a, file=sys.stderr, flush=True))
     rss: dict[str, list[tuple[float, int]]] = {}
     sizes: list[tuple[float, int]] = []
+    parts: list[dict] = []
     failed: list[str] = []
     with GracefulStop("soak") as stop, zenoh.open(conf) as zs:
         monitor = Monitor(zs, SessionKeys(session))
@@ -172,6 +186,9 @@ def run_soak(cfg: SoakConfig) -> tuple[int, dict]:
                             rss.setdefault(k.role, []).append((t, kib))
                     with contextlib.suppress(OSError):
                         sizes.append((t, (out / "run.mcap").stat().st_size))
+                    recorder = next(k.proc.pid for k in kids if k.role == "record" and k.proc is not None)
+                    if (status := query_status(zs, session)) is not None:
+                        parts.append(_recorder_parts(t, status, recorder))
                     if rss:
                         say(f"soak: t={t:6.0f} s  " + "  ".join(f"{r} {v[-1][1] / 1024:.1f} MiB" for r, v in rss.items())
                             + (f"  file {sizes[-1][1] / 2**20:.1f} MiB" if sizes else ""))  # fmt: skip
@@ -183,15 +200,40 @@ def run_soak(cfg: SoakConfig) -> tuple[int, dict]:
         finally:
             _stop_all(kids)
             monitor.close()
-    return _report(cfg, out, rss, sizes, failed, stopped=stop.signal_name)
+    return _report(cfg, out, rss, sizes, parts, failed, stopped=stop.signal_name)
 
 
-def _report(cfg: SoakConfig, out: Path, rss: dict, sizes: list, failed: list[str], *, stopped: str) -> tuple[int, dict]:
+def _recorder_parts(t: float, status: dict, pid: int) -> dict:
+    """One sample of where the recorder's memory is: anonymous and file-backed pages, its backlog, Python's blocks, the
+    C heap's use and free space (bytes; file-backed pages grow as code runs for the first time, which no trim undoes)."""
+    heap = status.get("memory", {}).get("c_heap") or {}
+    return {"t_s": round(t, 1), "rss_anon": (rss_kib(pid, "RssAnon") or 0) * 1024, "rss_file": (rss_kib(pid, "RssFile") or 0) * 1024,
+            "queued": status.get("queued"), "high_water": status.get("high_water"),
+            "python_blocks": status.get("memory", {}).get("python_blocks"), "heap_in_use": heap.get("in_use"),
+            "heap_free": heap.get("free"), "heap_mmapped": heap.get("mmapped")}  # fmt: skip
+
+
+def _parts_growth(parts: list[dict], warmup_s: float) -> dict:
+    """Growth after the warm-up of each C-heap part (MiB) and of Python's block count, as ``_growth`` measures it."""
+    out = {name: _growth([(p["t_s"], p[name] / 1024) for p in parts if p.get(name) is not None], warmup_s)
+           for name in ("rss_anon", "rss_file", "heap_in_use", "heap_free", "heap_mmapped")}  # fmt: skip
+    blocks = _growth([(p["t_s"], p["python_blocks"] * 1024) for p in parts if p.get("python_blocks") is not None], warmup_s)
+    out["python_blocks_growth"] = blocks["growth_mib"]  # blocks, not MiB: the same windows over a count
+    out["queue_high_water"] = max((p["high_water"] or 0 for p in parts), default=None)
+    return out
+
+
+def _report(cfg: SoakConfig, out: Path, rss: dict, sizes: list, parts: list[dict], failed: list[str], *,
+            stopped: str) -> tuple[int, dict]:  # fmt: skip
     with (out / "rss.csv").open("w", encoding="utf-8") as f:
         f.write("t_s,role,rss_kib\n")
         for role, samples in rss.items():
             for t, kib in samples:
                 f.write(f"{t:.1f},{role},{kib}\n")
+    if parts:
+        with (out / "recorder.csv").open("w", encoding="utf-8") as f:
+            f.write(",".join(parts[0]) + "\n")
+            f.writelines(",".join("" if v is None else str(v) for v in p.values()) + "\n" for p in parts)
     memory = {role: _growth(samples, cfg.warmup_s) for role, samples in rss.items()}
     problems = list(failed)
     for role, g in memory.items():
@@ -221,7 +263,7 @@ def _report(cfg: SoakConfig, out: Path, rss: dict, sizes: list, failed: list[str
     problems += [f"{c['check']}: {c['left']} ≠ {c['right']}" for c in accounting if not c["ok"]]
     lost_in_netem = {d: {k: v for k, v in f.items() if k not in ("packets", "delivered") and v} for d, f in netem.items()}
     result = {"minutes": cfg.minutes, "stopped_by": stopped or "end", "warmup_s": cfg.warmup_s, "memory": memory,
-              "max_growth_mib": cfg.max_growth_mib, "file": growth, "recorded": counts, "netem": netem,
+              "max_growth_mib": cfg.max_growth_mib, "file": growth, "recorder_parts": _parts_growth(parts, cfg.warmup_s), "recorded": counts, "netem": netem,
               "netem_dropped": lost_in_netem, "accounting": accounting, "loops": {r: s.get("loop") for r, s in summaries.items()},
               "problems": problems}  # fmt: skip
     (out / "soak.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
@@ -239,6 +281,13 @@ def format_report(r: dict) -> str:
         else:
             lines.append(f"{role:<8}{g['start_mib']:>11.1f}{g['end_mib']:>10.1f}{g['growth_mib']:>+12.2f}{g['peak_mib']:>10.1f}"
                          f"{g['trend_mib_per_min']:>+15.2f}")  # fmt: skip
+    parts = r.get("recorder_parts") or {}
+    heap = ("rss_anon", "rss_file", "heap_in_use", "heap_free", "heap_mmapped")
+    if parts.get("python_blocks_growth") is not None and all(parts[k]["growth_mib"] is not None for k in heap):
+        lines.append("recorder after the warm-up: anonymous {:+.2f} MiB, file-backed {:+.2f}; C heap in use {:+.2f}, "
+                     "free {:+.2f}, mmapped {:+.2f}; ".format(
+            *(parts[k]["growth_mib"] for k in heap)) + f"Python blocks {parts['python_blocks_growth']:+.0f}; "
+            f"queue high water {parts['queue_high_water']}")  # fmt: skip
     f = r["file"]
     lines.append(f"run.mcap: {f['final_mib']:.1f} MiB" + (f", {f['mib_per_min']:.2f} MiB/min" if f["mib_per_min"] else ""))
     lines.append(f"netem dropped (not the recorder's): {r['netem_dropped']}")
