@@ -172,10 +172,10 @@ def _blast(zs: zenoh.Session, session: str, rate: float, seconds: float) -> int:
 
 
 def recorder_throughput(rates: tuple[float, ...] = (2_000, 5_000, 10_000, 20_000, 40_000, 80_000, 160_000), *, seconds: float = 3.0,
-                        queue_size: int = 10_000) -> dict:  # fmt: skip
+                        queue_mib: float = 1.5) -> dict:  # fmt: skip
     """Offered rate → what the recorder received, wrote and dropped; ``limit_msgs_per_s`` is the highest complete rate.
 
-    The queue is kept small (``queue_size``) so a writer slower than the offered rate
+    The queue is kept small (``queue_mib``, about 10 000 wave packets) so a writer slower than the offered rate
     overflows within the run instead of hiding behind a deep buffer.
     """
     rows = []
@@ -183,7 +183,7 @@ def recorder_throughput(rates: tuple[float, ...] = (2_000, 5_000, 10_000, 20_000
         for rate in rates:
             session = f"bench-{os.getpid()}-{int(rate)}"
             endpoint = free_endpoint()
-            with recorder_process(Path(tmp) / "bench.mcap", session, endpoint, "--queue", str(queue_size)) as proc, \
+            with recorder_process(Path(tmp) / "bench.mcap", session, endpoint, "--queue-mib", str(queue_mib)) as proc, \
                     open_session(local_zenoh_config(session, connect=[endpoint])) as zs:  # fmt: skip
                 wait_ready(zs, session, proc)
                 t0, cpu0 = time.perf_counter(), _cpu_s(proc.pid)
@@ -204,7 +204,7 @@ def recorder_throughput(rates: tuple[float, ...] = (2_000, 5_000, 10_000, 20_000
                          "cpu_us_per_msg": cpu / sent * 1e6 if sent else None,
                          "complete": bool(status) and status["dropped"] == 0 and wave == sent})  # fmt: skip
     complete = [r["offered_msgs_per_s"] for r in rows if r["complete"]]
-    return {"queue_size": queue_size, "seconds": seconds, "rows": rows, "limit_msgs_per_s": max(complete) if complete else 0.0}
+    return {"queue_mib": queue_mib, "seconds": seconds, "rows": rows, "limit_msgs_per_s": max(complete) if complete else 0.0}
 
 
 def _cpu_s(pid: int) -> float:

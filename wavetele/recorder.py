@@ -1,10 +1,11 @@
 """``wavetele record``: write every sample of a session to MCAP, from a process of its own.
 
 A separate process because writing from inside a 1 kHz loop stalled it by milliseconds
-through the GIL (NOTES). The Zenoh callback only timestamps and enqueues into a bounded
-queue (overflow is counted, never blocks Zenoh); one writer thread turns samples into MCAP
-messages (see ``wavetele.mcap_layout``) and flushes about once a second, which also closes the
-zstd chunk in progress, so a SIGKILL loses at most the last second (``wavetele recover``).
+through the GIL (NOTES). The Zenoh callback only timestamps and copies into a bounded ring
+allocated at start (``wavetele.sample_ring``; overflow is counted, never blocks Zenoh); one
+writer thread turns samples into MCAP messages (see ``wavetele.mcap_layout``) and flushes about
+once a second, which also closes the zstd chunk in progress, so a SIGKILL loses at most the last
+second (``wavetele recover``).
 The first ``meta/<role>`` of each process becomes an MCAP metadata record, the master's
 scenario an attachment; liveliness changes are recorded as ``alive/<role>`` messages.
 
@@ -24,7 +25,6 @@ import socket
 import sys
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,9 +34,10 @@ import zenoh
 from common.config import ConfigError
 from common.keys import SessionKeys
 from wavetele import __version__
-from wavetele.allocator import limit_arenas, trimmer
+from wavetele.allocator import heap_stats, limit_arenas, trimmer
 from wavetele.mcap_layout import McapSink, alive_payload, kind_of, stamp, suffix_of
 from wavetele.record_barrier import FINAL
+from wavetele.sample_ring import SampleRing
 from wavetele.shutdown import GracefulStop
 from wavetele.zenoh_session import add_zenoh_args, declare_data_publisher, open_session, zenoh_config
 
@@ -46,16 +47,20 @@ _VOLATILE_META = ("tick", "t_ns", FINAL)  # change every second, or only at the 
 # the writer's nap when the queue is empty; at 0.5 ms its wake-ups and GIL hand-overs cost the
 # recorder 7 µs of CPU per message at 8 000 msg/s (0.24 context switches per message; 0.04 at 5 ms)
 _IDLE_S = 0.005
+# each link's socket receive buffer (the kernel doubles it: 8 MiB), where samples wait while the recorder has no CPU.
+# Autotuned it stayed at 0.13–0.4 MiB; a recorder stopped 8 s mid-run then lost 460 of netem's truth records a
+# direction, because the senders' Zenoh queues (DROP) filled behind it. With this it lost none.
+_RCVBUF = 4 << 20
 
 
 @dataclass(frozen=True)
 class RecordConfig:
     out: Path  # the MCAP file to write
     session: str  # record wavetele/<session>/**
-    queue_size: int = 200_000  # samples buffered between the Zenoh callback and the writer (~20 s of a 1 kHz run)
+    queue_mib: float = 32.0  # the ring between the Zenoh callbacks and the writer: ~24 s of a 1 kHz run (8 000 msg/s)
     flush_s: float = 1.0  # how often finished chunks reach the disk: what survives a SIGKILL
     # uncompressed size that closes a chunk before the flush does; each chunk's index stays in memory
-    # until the file's summary (≈ 1.4 KiB): at 256 KiB a 1 kHz run made 7 a second, 0.5 MiB a minute
+    # until the file's summary (≈ 0.2 KiB serialised): at 256 KiB a 1 kHz run made 7 a second
     chunk_kib: int = 4096
     min_free_mib: float = 64.0  # refuse to start with less free disk than this
     overwrite: bool = False  # replace an existing file
@@ -63,8 +68,8 @@ class RecordConfig:
     quiet: bool = False
 
     def __post_init__(self) -> None:
-        if self.queue_size < 1:
-            raise ConfigError("--queue", str(self.queue_size), "must be at least 1")
+        if not self.queue_mib >= 0.01:
+            raise ConfigError("--queue-mib", str(self.queue_mib), "must be at least 0.01")
         if self.flush_s <= 0:
             raise ConfigError("--flush-s", str(self.flush_s), "must be positive")
         if self.chunk_kib < 1:
@@ -106,7 +111,7 @@ class Recorder:
 
     cfg: RecordConfig
     sink: McapSink
-    queue: deque = field(default_factory=deque)
+    queue: SampleRing = field(init=False)
     # samples taken in; each counter has one writer, because the sample and liveliness callbacks
     # may run on different threads and ``+= 1`` from two threads can lose an increment
     samples: int = 0
@@ -125,17 +130,19 @@ class Recorder:
     _thread: threading.Thread | None = None
     finals: set[str] = field(default_factory=set)  # nonces of the publishers' final meta records (record_barrier)
 
+    def __post_init__(self) -> None:
+        self.queue = SampleRing(round(self.cfg.queue_mib * 2**20))
+
     # --- Zenoh side: timestamp, enqueue, never block ---------------------------------------
     def _enqueue(self, topic: str, recv_ns: int, data: bytes) -> None:
         q = self.queue
-        n = len(q)
-        if n >= self.cfg.queue_size:
+        if not q.put(topic, recv_ns, data):
             with self._lock:
                 self.dropped += 1
             return
-        q.append((topic, recv_ns, data))
-        if n >= self.high_water:
-            self.high_water = n + 1
+        n = len(q)
+        if n > self.high_water:
+            self.high_water = n
 
     @property
     def received(self) -> int:
@@ -165,8 +172,9 @@ class Recorder:
 
     def status(self) -> dict:
         return {"out": str(self.cfg.out), "received": self.received, "written": sum(self.sink.counts.values()),
-                "dropped": self.dropped, "queued": len(self.queue), "high_water": self.high_water, "flushes": self.flushes,
-                "error": self.error, "per_key": dict(self.sink.counts), "finals": sorted(self.finals)}  # fmt: skip
+                "dropped": self.dropped, "queued": len(self.queue), "queued_mib": self.queue.used / 2**20,
+                "high_water": self.high_water, "flushes": self.flushes, "error": self.error, "per_key": dict(self.sink.counts), "finals": sorted(self.finals),
+                "memory": {"python_blocks": sys.getallocatedblocks(), "c_heap": heap_stats()}}  # fmt: skip
 
     def on_status(self, query: zenoh.Query) -> None:
         query.reply(query.key_expr, json.dumps(self.status()).encode())
@@ -187,14 +195,13 @@ class Recorder:
         q, sink, write, trim = self.queue, self.sink, self.write, trimmer()
         next_flush = time.monotonic() + self.cfg.flush_s
         while True:
-            try:
-                topic, recv_ns, data = q.popleft()
-            except IndexError:
+            item = q.get()
+            if item is None:
                 if self._stopping.is_set():
                     return
                 time.sleep(_IDLE_S)
             else:
-                write(topic, recv_ns, data)
+                write(*item)
             now = time.monotonic()
             if now >= next_flush:
                 sink.flush()
@@ -260,7 +267,7 @@ class Recorder:
                 "session": self.cfg.session, "recorder_host": socket.gethostname(), "recorder_pid": str(os.getpid()),
                 "recorder_version": __version__, "started_ns": str(self.started_ns), "stopped_ns": str(time.time_ns()),
                 "stopped_by": stopped_by, "received": str(self.received), "dropped_queue_full": str(self.dropped),
-                "queue_size": str(self.cfg.queue_size), "queue_high_water": str(self.high_water),
+                "queue_mib": str(self.cfg.queue_mib), "queue_high_water": str(self.high_water),
                 "flushes": str(self.flushes), "clock_offsets_ns": json.dumps(offsets)})  # fmt: skip
             self.sink.finish()
         except OSError as exc:
@@ -270,7 +277,7 @@ class Recorder:
         counts = self.sink.counts
         per = ", ".join(f"{suffix_of(t)} {n}" for t, n in sorted(counts.items()))
         return (f"record: {self.cfg.out}: {sum(counts.values())} messages on {len(counts)} channels ({per or 'none'}); "
-                f"dropped {self.dropped} (queue full), queue high water {self.high_water}/{self.cfg.queue_size}")  # fmt: skip
+                f"dropped {self.dropped} (queue full), queue high water {self.high_water} samples (ring {self.cfg.queue_mib:g} MiB)")  # fmt: skip
 
 
 def _lasting(meta: dict) -> dict:
@@ -324,7 +331,8 @@ def register(sub) -> None:
     p.add_argument("--out", type=Path, help="MCAP file to write (default: recordings/<session>-<time>.mcap)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing file")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: at SIGINT/SIGTERM)")
-    p.add_argument("--queue", type=int, default=RecordConfig.queue_size, metavar="N", help="samples buffered before dropping")
+    p.add_argument("--queue-mib", type=float, default=RecordConfig.queue_mib, metavar="MIB",
+                   help=f"ring of samples waiting for the writer; more are dropped and counted (default {RecordConfig.queue_mib:g})")  # fmt: skip
     p.add_argument("--flush-s", type=float, default=RecordConfig.flush_s, metavar="S", help="flush period (what a kill loses)")
     p.add_argument("--chunk-kib", type=int, default=RecordConfig.chunk_kib, metavar="KIB", help="uncompressed chunk size")
     p.add_argument(
@@ -336,10 +344,11 @@ def register(sub) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    args.cfg = [f"transport/link/tcp/so_rcvbuf:{_RCVBUF}", *args.cfg]  # a later --cfg of the user's wins
     zconf = zenoh_config(args)
     out = args.out or Path("recordings") / f"{args.session}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
     if args.duration is not None and args.duration <= 0:
         raise ConfigError("--duration", str(args.duration), "must be positive")
-    cfg = RecordConfig(out=out, session=args.session, queue_size=args.queue, flush_s=args.flush_s, chunk_kib=args.chunk_kib,
+    cfg = RecordConfig(out=out, session=args.session, queue_mib=args.queue_mib, flush_s=args.flush_s, chunk_kib=args.chunk_kib,
                        min_free_mib=args.min_free_mib, overwrite=args.overwrite, duration_s=args.duration, quiet=args.quiet)  # fmt: skip
     return run(cfg, zconf)
