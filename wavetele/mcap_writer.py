@@ -63,7 +63,11 @@ class ChunkedWriter:
         self._compressor = zstandard.ZstdCompressor()
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
-        self._chunk_indexes: list[ChunkIndex] = []
+        # each chunk's index record, serialised when the chunk closes: as objects a 1 kHz run's
+        # indexes (one chunk a second) kept 24 more Python blocks alive every second: +12 936 over soak M's 9 minutes
+        self._chunk_indexes = bytearray()
+        self._chunk_count = 0
+        self._message_times: tuple[int, int] | None = None  # the earliest and latest log time of any chunk
         self._metadata_indexes: list[MetadataIndex] = []
         self._attachment_indexes: list[AttachmentIndex] = []
         self._message_counts: dict[int, int] = {}
@@ -126,17 +130,20 @@ class ChunkedWriter:
         offsets = []
         stats = Statistics(message_count=sum(self._message_counts.values()), schema_count=len(self._schemas),
                            channel_count=len(self._channels), attachment_count=len(self._attachment_indexes),
-                           metadata_count=len(self._metadata_indexes), chunk_count=len(self._chunk_indexes),
-                           message_start_time=min((c.message_start_time for c in self._chunk_indexes), default=0),
-                           message_end_time=max((c.message_end_time for c in self._chunk_indexes), default=0),
+                           metadata_count=len(self._metadata_indexes), chunk_count=self._chunk_count,
+                           message_start_time=(self._message_times or (0, 0))[0],
+                           message_end_time=(self._message_times or (0, 0))[1],
                            channel_message_counts=self._message_counts)  # fmt: skip
         groups = ((Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, self._channels), (Opcode.STATISTICS, [stats]),
-                  (Opcode.CHUNK_INDEX, self._chunk_indexes), (Opcode.ATTACHMENT_INDEX, self._attachment_indexes),
+                  (Opcode.CHUNK_INDEX, [self._chunk_indexes]), (Opcode.ATTACHMENT_INDEX, self._attachment_indexes),
                   (Opcode.METADATA_INDEX, self._metadata_indexes))  # fmt: skip
         for opcode, records in groups:
             start = out.count
             for record in records:
-                record.write(out)
+                if isinstance(record, bytearray):
+                    out.write(record)
+                else:
+                    record.write(out)
             offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start, group_length=out.count - start))
         offset_start = summary_start + out.count
         for offset in offsets:
@@ -179,11 +186,15 @@ class ChunkedWriter:
             index_offsets[cid] = self._pos
             self._write(_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 2 + 4 + len(entries), cid, len(entries)) + entries)
             self._message_counts[cid] = self._message_counts.get(cid, 0) + len(ix) // 2
-        self._chunk_indexes.append(ChunkIndex(message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start,
-                                              chunk_length=chunk_length, message_index_offsets=index_offsets,
-                                              message_index_length=self._pos - chunk_start - chunk_length,
-                                              compression=_COMPRESSION.decode(), compressed_size=len(compressed),
-                                              uncompressed_size=len(data)))  # fmt: skip
+        out = RecordBuilder()
+        ChunkIndex(message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start, chunk_length=chunk_length,
+                   message_index_offsets=index_offsets, message_index_length=self._pos - chunk_start - chunk_length,
+                   compression=_COMPRESSION.decode(), compressed_size=len(compressed),
+                   uncompressed_size=len(data)).write(out)  # fmt: skip
+        self._chunk_indexes += out.end()
+        self._chunk_count += 1
+        times = self._message_times
+        self._message_times = (start, end) if times is None else (min(times[0], start), max(times[1], end))
 
     def _write_out(self) -> None:
         self._write(self._out.end())
