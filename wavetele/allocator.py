@@ -12,9 +12,10 @@ from __future__ import annotations
 import ctypes
 from collections.abc import Callable
 
-__all__ = ["heap_stats", "limit_arenas", "trimmer"]
+__all__ = ["heap_stats", "limit_arenas", "map_large", "trimmer"]
 
 _M_ARENA_MAX = -8
+_M_MMAP_THRESHOLD = -3
 # struct mallinfo2 (glibc ≥ 2.33): every field a size_t, summed over all arenas
 _MALLINFO2 = ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks", "keepcost")
 
@@ -35,6 +36,17 @@ def limit_arenas(n: int) -> bool:
     """At most ``n`` malloc arenas from now on (call before threads start); False if not glibc."""
     libc = _libc()
     return bool(libc is not None and libc.mallopt(_M_ARENA_MAX, n))
+
+
+def map_large(nbytes: int) -> bool:
+    """Blocks of at least ``nbytes`` get mappings of their own, returned to the kernel when freed; False if not glibc.
+
+    Setting it also stops glibc from raising the threshold to the largest mapped block freed so far
+    (the recorder's ≈ 1.2 MiB chunk buffers): past that, every chunk grew inside the heap by
+    realloc and left holes. Two soaks with that (N, O): the heap's free bytes +1.0 and +4.0 MiB after the warm-up.
+    """
+    libc = _libc()
+    return bool(libc is not None and libc.mallopt(_M_MMAP_THRESHOLD, nbytes))
 
 
 def trimmer() -> Callable[[], object] | None:

@@ -34,7 +34,7 @@ import zenoh
 from common.config import ConfigError
 from common.keys import SessionKeys
 from wavetele import __version__
-from wavetele.allocator import heap_stats, limit_arenas, trimmer
+from wavetele.allocator import heap_stats, limit_arenas, map_large, trimmer
 from wavetele.mcap_layout import McapSink, alive_payload, kind_of, stamp, suffix_of
 from wavetele.record_barrier import FINAL
 from wavetele.sample_ring import SampleRing
@@ -293,6 +293,7 @@ def _strings(d: dict) -> dict[str, str]:
 def run(cfg: RecordConfig, zconf: zenoh.Config) -> int:
     """Record until a signal (or ``duration_s``); returns the exit code. The file is finished on every way out."""
     limit_arenas(2)  # before the writer and Zenoh start their threads
+    map_large(128 << 10)
     sink = open_output(cfg)
     keys = SessionKeys(cfg.session)
     say = (lambda msg: None) if cfg.quiet else (lambda msg: print(msg, flush=True))

@@ -1,4 +1,4 @@
-"""The soak's memory verdict: swings are not growth, a steady leak is; and where the C heap's bytes are."""
+"""The soak's memory verdict: swings are not growth, a steady leak is."""
 
 from __future__ import annotations
 
@@ -6,7 +6,6 @@ import math
 
 import pytest
 
-from wavetele.allocator import heap_stats
 from wavetele.soak import _growth
 
 _MIB = 1024  # samples are in KiB
@@ -36,13 +35,3 @@ def test_a_short_soak_uses_quarter_windows_and_too_few_samples_say_so() -> None:
     g = _growth(_series(2, lambda t: 50.0), warmup_s=24)
     assert g["window_s"] == pytest.approx(0.25 * (120 - 25)) and g["growth_mib"] == 0
     assert _growth(_series(0.3, lambda t: 50.0), warmup_s=0)["growth_mib"] is None
-
-
-@pytest.mark.skipif(heap_stats() is None, reason="not glibc")
-def test_heap_stats_sees_a_large_allocation_in_its_mappings() -> None:
-    before = heap_stats()
-    block = bytearray(64 << 20)
-    after = heap_stats()
-    assert after["mmapped"] - before["mmapped"] >= 64 << 20
-    assert all(isinstance(v, int) and v >= 0 for v in after.values())
-    del block

@@ -1,0 +1,29 @@
+"""glibc's allocator as the recorder sets it up: what ``heap_stats`` sees, and large blocks kept out of the heap."""
+
+from __future__ import annotations
+
+import pytest
+
+from wavetele.allocator import heap_stats, map_large
+
+pytestmark = pytest.mark.skipif(heap_stats() is None, reason="not glibc")
+
+
+def test_heap_stats_counts_a_large_block_as_mapped() -> None:
+    before = heap_stats()
+    block = bytearray(64 << 20)
+    after = heap_stats()
+    assert after["mmapped"] - before["mmapped"] >= 64 << 20
+    assert all(isinstance(v, int) and v >= 0 for v in after.values())
+    del block
+
+
+def test_after_map_large_a_freed_block_does_not_move_the_next_one_into_the_heap() -> None:
+    """Without it glibc raises its threshold to a freed mapped block's size, and the next such block is heap."""
+    assert map_large(128 << 10)
+    first = bytearray(2 << 20)
+    del first
+    before = heap_stats()
+    second = bytearray(2 << 20)
+    assert heap_stats()["mmapped"] - before["mmapped"] >= 2 << 20
+    del second
