@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import pytest
 
-from wavetele.allocator import heap_stats, map_large
+from wavetele.allocator import heap_stats
 
 pytestmark = pytest.mark.skipif(heap_stats() is None, reason="not glibc")
 
@@ -18,12 +21,25 @@ def test_heap_stats_counts_a_large_block_as_mapped() -> None:
     del block
 
 
-def test_after_map_large_a_freed_block_does_not_move_the_next_one_into_the_heap() -> None:
-    """Without it glibc raises its threshold to a freed mapped block's size, and the next such block is heap."""
-    assert map_large(128 << 10)
-    first = bytearray(2 << 20)
-    del first
-    before = heap_stats()
-    second = bytearray(2 << 20)
-    assert heap_stats()["mmapped"] - before["mmapped"] >= 2 << 20
-    del second
+_SECOND_BLOCK = """
+import sys
+from wavetele.allocator import heap_stats, map_large
+if sys.argv[1] == "map":
+    map_large(128 << 10)
+first = bytearray(2 << 20)
+del first
+before = heap_stats()["mmapped"]
+second = bytearray(2 << 20)
+print(heap_stats()["mmapped"] - before)
+"""
+
+
+@pytest.mark.parametrize("mode", ["map", "default"])
+def test_after_map_large_a_freed_block_does_not_move_the_next_one_into_the_heap(mode: str) -> None:
+    """Without it glibc raises its threshold to a freed mapped block's size, and the next such block is heap.
+
+    In a fresh interpreter: in a long-lived one, free heap space left by earlier work can serve the
+    block whatever the threshold (glibc maps only when the heap must grow)."""
+    out = subprocess.run([sys.executable, "-c", _SECOND_BLOCK, mode], capture_output=True, text=True, timeout=60, check=True)
+    mapped = int(out.stdout)
+    assert mapped >= 2 << 20 if mode == "map" else mapped == 0
