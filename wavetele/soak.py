@@ -13,7 +13,9 @@ memory (``VmRSS`` in ``/proc/<pid>/status``) and the size of ``run.mcap``. At th
   the recorded ``*/sent`` messages; packets netem delivered (its exit summary) = the recorded
   ``*/recv`` messages; netem's arrivals = what the sender sent; recorder queue drops = 0.
 
-Writes ``soak.json`` and ``rss.csv`` into ``--out`` and exits 1 when a bound or a count fails.
+Writes ``soak.json``, ``rss.csv`` and ``recorder.csv`` (where the recorder's memory is, from its status:
+backlog, Python blocks, the C heap in use / free / mapped, anonymous and file-backed pages) into
+``--out`` and exits 1 when a bound or a count fails.
 Not part of the test suite; ``--minutes 2`` for a short one.
 """
 
@@ -124,8 +126,8 @@ def _growth(samples: list[tuple[float, float]], warmup_s: float) -> dict:
 
     Windows of up to 2 minutes, because the recorder's size swings with whatever waits in Zenoh and in
     its ring. In soak M (10 min) its per-minute medians stayed within 99.3–104.6 MiB, yet the
-    median of three samples at each end read +14.8 MiB. A steady leak still shows whole: over
-    10 minutes two windows 2 minutes wide lie 6 minutes apart. Beside it the least-squares trend.
+    median of three samples at each end read +14.8 MiB. A steady leak still shows almost whole: in a
+    10-minute soak the two windows' centres lie 7 minutes apart. Beside it the least-squares trend.
     """
     after = [(t, kib) for t, kib in samples if t >= warmup_s]
     if len(after) < 6:
@@ -186,8 +188,8 @@ def run_soak(cfg: SoakConfig) -> tuple[int, dict]:
                             rss.setdefault(k.role, []).append((t, kib))
                     with contextlib.suppress(OSError):
                         sizes.append((t, (out / "run.mcap").stat().st_size))
-                    recorder = next(k.proc.pid for k in kids if k.role == "record" and k.proc is not None)
-                    if (status := query_status(zs, session)) is not None:
+                    recorder = next((k.proc.pid for k in kids if k.role == "record" and k.proc is not None), None)
+                    if recorder is not None and (status := query_status(zs, session)) is not None:
                         parts.append(_recorder_parts(t, status, recorder))
                     if rss:
                         say(f"soak: t={t:6.0f} s  " + "  ".join(f"{r} {v[-1][1] / 1024:.1f} MiB" for r, v in rss.items())
