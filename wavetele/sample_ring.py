@@ -1,11 +1,11 @@
 """The recorder's queue: (topic, receive time, payload) records in one buffer that is allocated and touched at start.
 
-A deque of tuples made the recorder's resident size follow its backlog and stay there. In a
-10-minute soak the writer fell 41 000 samples behind (5 s; two cores taken by the real-time
-loops and netem). Once the backlog had drained, the process was still 7.9 MiB larger, and the
-soak failed its 5 MiB bound: Python's allocator keeps every pool that a long-lived object still
-holds a block of. Here a backlog only fills bytes that are already resident. Overflow is refused
-and the caller counts it.
+A deque of tuples made the recorder's resident size follow its backlog and keep some of it. With
+two cores taken by the real-time loops and netem, its writer fell behind by up to 61 000 samples
+in soak G (which ended 20.5 MiB larger) and 54 000 in soak L, where Python's block count rose by up
+to 164 000 with each backlog: the deque's tuples, strings and payloads. Python's allocator keeps
+every pool that a longer-lived object still holds a block of. Here a backlog only fills bytes that
+are already resident. Overflow is refused and the caller counts it.
 
 One writer thread calls :meth:`get`; any number of callback threads call :meth:`put`, serialised
 by a lock. The writer reads what a put has finished: the GIL orders the copy before the
