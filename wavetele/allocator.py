@@ -10,6 +10,7 @@ threads, and a trim after each flush returns what is free. Elsewhere than glibc 
 from __future__ import annotations
 
 import ctypes
+import functools
 from collections.abc import Callable
 
 __all__ = ["heap_stats", "limit_arenas", "map_large", "trimmer"]
@@ -24,6 +25,7 @@ class _Mallinfo2(ctypes.Structure):
     _fields_ = [(name, ctypes.c_size_t) for name in _MALLINFO2]
 
 
+@functools.cache
 def _libc():
     try:
         libc = ctypes.CDLL(None)

@@ -26,6 +26,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -36,6 +37,8 @@ from common.keys import SessionKeys
 from common.packets import WavePacket, encode
 from wavetele.mcap_layout import kind_of, stamp
 from wavetele.mcap_writer import ChunkedWriter
+from wavetele.recorder import RecordConfig
+from wavetele.sample_ring import SampleRing
 from wavetele.zenoh_session import add_zenoh_args, declare_wave_publisher, open_session, zenoh_argv, zenoh_config
 
 __all__ = [
@@ -109,15 +112,30 @@ def wait_ready(zs: zenoh.Session, session: str, proc: subprocess.Popen, timeout_
     raise TimeoutError("recorder not ready")
 
 
-CHUNK = 4 << 20  # the recorder's chunk size
+CHUNK = RecordConfig.chunk_kib * 1024
 
 
 def writer_cost(n: int = 100_000, repeats: int = 3) -> list[dict]:
-    """µs per message of the recorder writer's steps on a 1 kHz-like mix (half wave packets, half telemetry-sized):
-    reading the stamp, and writing with our ChunkedWriter or with mcap's Writer (medians, alternating)."""
+    """µs per message of the recorder's in-process steps on a 1 kHz-like mix (half wave packets, half telemetry-sized):
+    through its queue (the ring, beside the deque it replaced), reading the stamp, and writing with our
+    ChunkedWriter or with mcap's Writer (medians, alternating)."""
     packet = encode(WavePacket("bench", 0, 1, 0, 0, time.time_ns(), 0.1, 0.2))
     mix = [("wavetele/bench/m2s/sent", packet), ("wavetele/bench/state/master", packet * 4)]  # telemetry ≈ 4 packets
     kinds = [kind_of(t) for t, _ in mix]
+
+    ring_q = SampleRing(round(RecordConfig.queue_mib * 2**20))  # made once: touching 32 MiB is not a put's cost
+
+    def ring() -> None:
+        q = ring_q
+        for i in range(n):
+            q.put(mix[i & 1][0], i, mix[i & 1][1])
+            q.get()
+
+    def deque_() -> None:
+        q = deque()
+        for i in range(n):
+            q.append((mix[i & 1][0], i, mix[i & 1][1]))
+            q.popleft()
 
     def stamps() -> None:
         for i in range(n):
@@ -138,7 +156,7 @@ def writer_cost(n: int = 100_000, repeats: int = 3) -> list[dict]:
         w.start(profile="", library="bench")
         return w
 
-    cases = {"stamp (msgpack)": stamps, "write: ChunkedWriter": writes(lambda out: ChunkedWriter(out, chunk_size=CHUNK)),
+    cases = {"queue: SampleRing put + get": ring, "queue: deque append + popleft": deque_, "stamp (msgpack)": stamps, "write: ChunkedWriter": writes(lambda out: ChunkedWriter(out, chunk_size=CHUNK)),
              "write: mcap Writer": writes(mcaps)}  # fmt: skip
     times: dict[str, list[float]] = {k: [] for k in cases}
     for _ in range(repeats):

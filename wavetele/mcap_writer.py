@@ -47,6 +47,16 @@ _COMPRESSION = b"zstd"
 _BIG_ENDIAN = sys.byteorder == "big"
 
 
+class _Serialised:
+    """Records already serialised, written like a record object."""
+
+    def __init__(self, data: bytearray) -> None:
+        self.data = data
+
+    def write(self, out: RecordBuilder) -> None:
+        out.write(self.data)
+
+
 class ChunkedWriter:
     """Writes one MCAP file: zstd chunks with message indexes, a summary with every index at :meth:`finish`.
 
@@ -135,15 +145,12 @@ class ChunkedWriter:
                            message_end_time=(self._message_times or (0, 0))[1],
                            channel_message_counts=self._message_counts)  # fmt: skip
         groups = ((Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, self._channels), (Opcode.STATISTICS, [stats]),
-                  (Opcode.CHUNK_INDEX, [self._chunk_indexes]), (Opcode.ATTACHMENT_INDEX, self._attachment_indexes),
+                  (Opcode.CHUNK_INDEX, [_Serialised(self._chunk_indexes)]), (Opcode.ATTACHMENT_INDEX, self._attachment_indexes),
                   (Opcode.METADATA_INDEX, self._metadata_indexes))  # fmt: skip
         for opcode, records in groups:
             start = out.count
             for record in records:
-                if isinstance(record, bytearray):
-                    out.write(record)
-                else:
-                    record.write(out)
+                record.write(out)
             offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start, group_length=out.count - start))
         offset_start = summary_start + out.count
         for offset in offsets:

@@ -33,6 +33,7 @@ class SampleRing:
         self.capacity = capacity
         self._buf = bytearray(capacity)
         self._buf[:: mmap.PAGESIZE] = bytes(len(range(0, capacity, mmap.PAGESIZE)))  # resident now, not mid-run
+        self._view = memoryview(self._buf)  # one copy per get (slicing the bytearray made two)
         self._head = 0  # bytes consumed (the writer's), a running count, like _tail
         self._tail = 0  # bytes produced (the callbacks')
         self._puts = 0  # records put (the callbacks', under the lock)
@@ -87,7 +88,7 @@ class SampleRing:
             pos = 0
         n, tid, recv_ns = _HEAD.unpack_from(buf, pos)
         start = pos + _HEAD.size
-        data = bytes(buf[start : start + n])
+        data = self._view[start : start + n].tobytes()
         self._gets += 1
         self._head = head + _HEAD.size + n
         return self._topics[tid], recv_ns, data
