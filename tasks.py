@@ -51,7 +51,7 @@ def main(argv: list[str]) -> int:
         ensure_env("test")
         sh(BIN / "ruff", "check", ".")
         sh(BIN / "ruff", "format", "--check", ".")
-        sh(PY, "-m", "pytest", *rest)
+        sh(BIN / "pytest", *rest)  # not `python -m pytest`: that would put the checkout itself on sys.path
     elif task == "paper":
         ensure_env("")
         sh(BIN / "wavetele", "paper", "--out", "docs/paper", *rest)

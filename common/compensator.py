@@ -21,8 +21,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from common.waves import Vec, clip_norm, dot, zeros
+from wavetele.common.waves import Vec, clip_norm, dot, zeros
 
 __all__ = ["WaveIntegralCompensator"]
 

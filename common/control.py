@@ -9,10 +9,9 @@ modes the values are waves; in the power mode velocity goes forward and force ba
 from __future__ import annotations
 
 import numpy as np
-
-from common.compensator import WaveIntegralCompensator
-from common.receiver import ReceivePort
-from common.waves import Impedance, Vec, clip_norm, dot, zeros
+from wavetele.common.compensator import WaveIntegralCompensator
+from wavetele.common.receiver import ReceivePort
+from wavetele.common.waves import Impedance, Vec, clip_norm, dot, zeros
 
 __all__ = ["MasterCoupler", "PowerMaster", "PowerSlave", "SlaveCoupler", "WaveMaster", "WaveSlave"]
 

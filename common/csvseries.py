@@ -6,8 +6,7 @@ import math
 from pathlib import Path
 
 import numpy as np
-
-from common.config import ConfigError
+from wavetele.common.config import ConfigError
 
 __all__ = ["is_number", "read_lines", "read_series"]
 

@@ -16,9 +16,8 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-
-from common.config import ConfigError, param
-from common.csvseries import read_series
+from wavetele.common.config import ConfigError, param
+from wavetele.common.csvseries import read_series
 
 DelayFn = Callable[[float], float]
 

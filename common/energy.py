@@ -10,8 +10,7 @@ equals the energy of the waves in flight, eq. 8 (see :func:`stored_in_flight`).
 from __future__ import annotations
 
 import numpy as np
-
-from common.waves import Vec, dot
+from wavetele.common.waves import Vec, dot
 
 __all__ = ["PortEnergy", "stored_in_flight"]
 

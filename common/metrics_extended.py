@@ -31,9 +31,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from common.metrics import aligned_error, stack_dofs
-from common.scenario import Scenario
+from wavetele.common.metrics import aligned_error, stack_dofs
+from wavetele.common.scenario import Scenario
 
 __all__ = ["DRIFT_SETTLE_S", "EXTENDED_KEYS", "extended_metrics"]
 

@@ -12,8 +12,7 @@ from dataclasses import dataclass, field
 
 import msgpack
 import numpy as np
-
-from common.waves import Vec
+from wavetele.common.waves import Vec
 
 __all__ = [
     "DROP_REASONS",

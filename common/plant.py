@@ -10,10 +10,9 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-
-from common.config import param
-from common.signals import RefFn
-from common.waves import Vec, clip_norm, zeros
+from wavetele.common.config import param
+from wavetele.common.signals import RefFn
+from wavetele.common.waves import Vec, clip_norm, zeros
 
 __all__ = ["Environment", "FreeSpace", "MassDamper", "Operator", "Wall", "environment_force"]
 

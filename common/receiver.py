@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from common.identification import DelayEstimator
-from common.packets import SequenceGate, WavePacket
-from common.waves import Vec, zeros
+from wavetele.common.identification import DelayEstimator
+from wavetele.common.packets import SequenceGate, WavePacket
+from wavetele.common.waves import Vec, zeros
 
 __all__ = ["ReceivePort", "project"]
 

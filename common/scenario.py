@@ -13,13 +13,12 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-
-from common.config import ConfigError, load, param, read_toml, reference_rows, to_dict
-from common.identification import IdentificationConfig
-from common.network.config import NetworkConfig
-from common.plant import Environment, FreeSpace
-from common.scheme_params import SchemeParams
-from common.signals import Reference, SquareRef
+from wavetele.common.config import ConfigError, load, param, read_toml, reference_rows, to_dict
+from wavetele.common.identification import IdentificationConfig
+from wavetele.common.network.config import NetworkConfig
+from wavetele.common.plant import Environment, FreeSpace
+from wavetele.common.scheme_params import SchemeParams
+from wavetele.common.signals import Reference, SquareRef
 
 __all__ = [
     "MODES",
@@ -229,11 +228,11 @@ def _resolve_paths(node: object, base: Path) -> None:
 
 
 def shipped_path(name: str) -> Path:
-    return Path(str(resources.files("common").joinpath(f"scenarios/{name}.toml")))
+    return Path(str(resources.files("wavetele.common").joinpath(f"scenarios/{name}.toml")))
 
 
 def shipped_scenarios() -> list[str]:
-    folder = Path(str(resources.files("common").joinpath("scenarios")))
+    folder = Path(str(resources.files("wavetele.common").joinpath("scenarios")))
     return sorted(p.stem for p in folder.glob("*.toml"))
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from common.config import param
+from wavetele.common.config import param
 
 __all__ = ["EnergyMonitorParams", "LcsParams", "PdDelayParams", "ProbeParams", "SchemeParams", "TdpaParams"]
 

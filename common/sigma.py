@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from common.config import ConfigError
+from wavetele.common.config import ConfigError
 
 __all__ = ["DEFAULT_SCHEDULE", "SigmaSchedule", "TrendFilter"]
 
@@ -73,7 +73,7 @@ class SigmaSchedule:
     def load(cls, name: str) -> SigmaSchedule:
         """The shipped schedule for ``"default"``, else a JSON file written by tune-sigma."""
         if name == DEFAULT_SCHEDULE:
-            text = resources.files("common").joinpath("data/sigma_schedule.json").read_text(encoding="utf-8")
+            text = resources.files("wavetele.common").joinpath("data/sigma_schedule.json").read_text(encoding="utf-8")
             source = "common/data/sigma_schedule.json"
         else:
             try:

@@ -42,7 +42,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from common.scenario import Scenario
+from wavetele.common.scenario import Scenario
 
 __all__ = ["SigmaRule"]
 

@@ -8,9 +8,8 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-
-from common.config import param
-from common.csvseries import read_series
+from wavetele.common.config import param
+from wavetele.common.csvseries import read_series
 
 RefFn = Callable[[float], float]
 

@@ -12,18 +12,17 @@ import types
 from collections.abc import Sequence
 
 import numpy as np
-
-from common.control import MasterCoupler, SlaveCoupler
-from common.energy import PortEnergy
-from common.identification import DelayEstimate, make_estimator
-from common.packets import FLAG_FADING, FLAG_HOLD, M2S, S2M, SequenceGate, WavePacket
-from common.plant import FreeSpace, MassDamper, Operator, environment_force
-from common.receiver import ReceivePort
-from common.scenario import Scenario
-from common.schemes import make_master_coupler, make_slave_coupler
-from common.sigma import SigmaSchedule, TrendFilter
-from common.sigma_rule import SigmaRule
-from common.waves import Vec, clip_norm, impedance, zeros
+from wavetele.common.control import MasterCoupler, SlaveCoupler
+from wavetele.common.energy import PortEnergy
+from wavetele.common.identification import DelayEstimate, make_estimator
+from wavetele.common.packets import FLAG_FADING, FLAG_HOLD, M2S, S2M, SequenceGate, WavePacket
+from wavetele.common.plant import FreeSpace, MassDamper, Operator, environment_force
+from wavetele.common.receiver import ReceivePort
+from wavetele.common.scenario import Scenario
+from wavetele.common.schemes import make_master_coupler, make_slave_coupler
+from wavetele.common.sigma import SigmaSchedule, TrendFilter
+from wavetele.common.sigma_rule import SigmaRule
+from wavetele.common.waves import Vec, clip_norm, impedance, zeros
 
 __all__ = ["MASTER_FIELDS", "SLAVE_FIELDS", "MasterStation", "SigmaPolicy", "SlaveStation", "expand_fields"]
 

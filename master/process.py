@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from wavetele.station_process import add_station_args, config_from_args, run_station
-from wavetele.zenoh_session import zenoh_config
+from wavetele.kit.station_process import add_station_args, config_from_args, run_station
+from wavetele.kit.zenoh_session import zenoh_config
 
 __all__ = ["main", "register"]
 

@@ -14,9 +14,8 @@ import time
 from typing import Any
 
 import zenoh
-
-from common.config import ConfigError, load, to_dict
-from common.network import NetworkConfig
+from wavetele.common.config import ConfigError, load, to_dict
+from wavetele.common.network import NetworkConfig
 
 __all__ = ["apply_update", "get_config", "merge", "set_config"]
 

@@ -21,10 +21,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import msgpack
-
-from common.config import to_dict
-from common.histogram import Histogram
-from common.network import LinkModel, NetworkConfig
+from wavetele.common.config import to_dict
+from wavetele.common.histogram import Histogram
+from wavetele.common.network import LinkModel, NetworkConfig
 
 __all__ = ["DIRECTIONS", "Copy", "Netem", "Pair", "payload_seq"]
 

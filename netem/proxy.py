@@ -24,21 +24,21 @@ from typing import Any
 
 import msgpack
 import zenoh
+from wavetele.common.config import ConfigError, load_toml
+from wavetele.common.keys import SessionKeys
+from wavetele.common.network import NetworkConfig
+from wavetele.common.scenario import load_scenario
+from wavetele.netem.control import apply_update, get_config, set_config
+from wavetele.netem.core import DIRECTIONS, Copy, Netem, Pair
+from wavetele.netem.outbox import PacedOutbox
+from wavetele.netem.scheduler import ReleaseScheduler, WallClock
 from zenoh.handlers import FifoChannel
 
-from common.config import ConfigError, load_toml
-from common.keys import SessionKeys
-from common.network import NetworkConfig
-from common.scenario import load_scenario
-from netem.control import apply_update, get_config, set_config
-from netem.core import DIRECTIONS, Copy, Netem, Pair
-from netem.outbox import PacedOutbox
-from netem.scheduler import ReleaseScheduler, WallClock
 from wavetele import __version__
-from wavetele.realtime import make_io_realtime
-from wavetele.record_barrier import RECORD_WAIT_S, wait_until_recorded
-from wavetele.shutdown import GracefulStop
-from wavetele.zenoh_session import add_zenoh_args, declare_data_publisher, declare_wave_publisher, open_session, zenoh_config
+from wavetele.kit.realtime import make_io_realtime
+from wavetele.kit.record_barrier import RECORD_WAIT_S, wait_until_recorded
+from wavetele.kit.shutdown import GracefulStop
+from wavetele.kit.zenoh_session import add_zenoh_args, declare_data_publisher, declare_wave_publisher, open_session, zenoh_config
 
 __all__ = ["ProxyConfig", "default_pairs", "format_summary", "parse_pair", "register", "run"]
 

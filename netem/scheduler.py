@@ -25,7 +25,7 @@ import time
 from collections.abc import Callable
 from typing import Generic, TypeVar
 
-from wavetele.realtime import make_realtime
+from wavetele.kit.realtime import make_realtime
 
 __all__ = ["ReleaseScheduler", "WallClock"]
 

@@ -6,28 +6,28 @@ import argparse
 import importlib
 import sys
 
-from common.config import ConfigError
+from wavetele.common.config import ConfigError
 
 # subcommand → module with ``register(subparsers)``; each sets ``func(args) -> int``
 COMMANDS = {
-    "sim": "wavetele.sim_cmd",
-    "paper": "wavetele.paper",
-    "tune-sigma": "wavetele.tune_sigma",
-    "scenario": "wavetele.scenario_cmd",
-    "master": "master.process",
-    "slave": "slave.process",
-    "netem": "netem.proxy",
-    "router": "wavetele.router",
-    "run": "wavetele.run",
-    "record": "wavetele.recorder",
-    "recover": "wavetele.recover",
-    "export": "wavetele.export",
-    "info": "wavetele.info",
-    "replay": "wavetele.replay",
-    "analyze": "wavetele.analyze",
-    "study": "wavetele.study",
-    "soak": "wavetele.soak",
-    "bench": "wavetele.bench",
+    "sim": "wavetele.sim.command",
+    "paper": "wavetele.study.paper",
+    "tune-sigma": "wavetele.study.tune_sigma",
+    "scenario": "wavetele.sim.scenario_command",
+    "master": "wavetele.master.process",
+    "slave": "wavetele.slave.process",
+    "netem": "wavetele.netem.proxy",
+    "router": "wavetele.stack.router",
+    "run": "wavetele.stack.run",
+    "record": "wavetele.recording.recorder",
+    "recover": "wavetele.recording.recover",
+    "export": "wavetele.analysis.export",
+    "info": "wavetele.analysis.info",
+    "replay": "wavetele.recording.replay",
+    "analyze": "wavetele.analysis.analyze",
+    "study": "wavetele.study.command",
+    "soak": "wavetele.bench.soak",
+    "bench": "wavetele.bench.command",
 }
 
 

@@ -1,10 +1,10 @@
 """Online identification of the one-way delay of a received wave stream (paper §IV)."""
 
-from common.identification.base import DelayEstimate, DelayEstimator, IdentificationConfig
-from common.identification.correlation import CorrelationEstimator
-from common.identification.correlation_plus import CorrelationPlusEstimator
-from common.identification.gcc_phat import GccPhatEstimator
-from common.identification.timestamp import TimestampEstimator
+from wavetele.common.identification.base import DelayEstimate, DelayEstimator, IdentificationConfig
+from wavetele.common.identification.correlation import CorrelationEstimator
+from wavetele.common.identification.correlation_plus import CorrelationPlusEstimator
+from wavetele.common.identification.gcc_phat import GccPhatEstimator
+from wavetele.common.identification.timestamp import TimestampEstimator
 
 __all__ = [
     "CorrelationEstimator",

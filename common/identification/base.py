@@ -7,8 +7,7 @@ from dataclasses import dataclass
 from typing import Literal, Protocol
 
 import numpy as np
-
-from common.config import param
+from wavetele.common.config import param
 
 __all__ = ["DelayEstimate", "DelayEstimator", "IdentificationConfig", "PeakTracker", "StreamBuffers"]
 

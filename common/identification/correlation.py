@@ -16,8 +16,14 @@ correlation ``ρ[τ] = R[τ] / √(E1[τ]·E2)`` (energies from one cumulative s
 from __future__ import annotations
 
 import numpy as np
-
-from common.identification.base import DelayEstimate, ExcitationGuard, IdentificationConfig, PeakTracker, StreamBuffers, lag_grid
+from wavetele.common.identification.base import (
+    DelayEstimate,
+    ExcitationGuard,
+    IdentificationConfig,
+    PeakTracker,
+    StreamBuffers,
+    lag_grid,
+)
 
 __all__ = ["CorrelationEstimator"]
 

@@ -42,9 +42,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from common.identification.base import DelayEstimate, ExcitationGuard, IdentificationConfig, PeakTracker, StreamBuffers, lag_grid
-from common.identification.correlation import _safe_ratio
+from wavetele.common.identification.base import (
+    DelayEstimate,
+    ExcitationGuard,
+    IdentificationConfig,
+    PeakTracker,
+    StreamBuffers,
+    lag_grid,
+)
+from wavetele.common.identification.correlation import _safe_ratio
 
 __all__ = ["CorrelationPlusEstimator"]
 

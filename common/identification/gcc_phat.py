@@ -9,8 +9,14 @@ cross-spectrum is below ``phat_floor`` × the strongest are zeroed (band limitin
 from __future__ import annotations
 
 import numpy as np
-
-from common.identification.base import DelayEstimate, ExcitationGuard, IdentificationConfig, PeakTracker, StreamBuffers, lag_grid
+from wavetele.common.identification.base import (
+    DelayEstimate,
+    ExcitationGuard,
+    IdentificationConfig,
+    PeakTracker,
+    StreamBuffers,
+    lag_grid,
+)
 
 __all__ = ["GccPhatEstimator", "cross_correlation_fft"]
 

@@ -6,7 +6,7 @@ the correlators are judged against when netem's truth is not at hand.
 
 from __future__ import annotations
 
-from common.identification.base import DelayEstimate
+from wavetele.common.identification.base import DelayEstimate
 
 __all__ = ["TimestampEstimator"]
 

@@ -4,9 +4,9 @@ Pure and deterministic (no I/O, no clocks): the lockstep simulator and the real-
 proxy both ask a :class:`LinkModel` what happens to each packet and when it leaves.
 """
 
-from common.network.blackouts import Blackouts, BlackoutSchedule, blackout_windows, iter_windows
-from common.network.config import LinkConfig, NetworkConfig, QueueLimits
-from common.network.jitter import (
+from wavetele.common.network.blackouts import Blackouts, BlackoutSchedule, blackout_windows, iter_windows
+from wavetele.common.network.config import LinkConfig, NetworkConfig, QueueLimits
+from wavetele.common.network.jitter import (
     PARETO_SHAPE,
     HistogramJitter,
     HistogramTable,
@@ -17,8 +17,8 @@ from common.network.jitter import (
     UniformJitter,
     load_histogram,
 )
-from common.network.link import FATES, Decision, Fate, LinkModel, LinkStats
-from common.network.loss import BernoulliLoss, FourStateLoss, GilbertElliottLoss, Loss, NoLoss
+from wavetele.common.network.link import FATES, Decision, Fate, LinkModel, LinkStats
+from wavetele.common.network.loss import BernoulliLoss, FourStateLoss, GilbertElliottLoss, Loss, NoLoss
 
 __all__ = [
     "FATES",

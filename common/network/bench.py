@@ -5,9 +5,9 @@ from __future__ import annotations
 import statistics
 import time
 
-from common.delay_profiles import Constant, Fluctuation
-from common.network.config import GilbertElliottLoss, LinkConfig, NormalJitter
-from common.network.link import LinkModel
+from wavetele.common.delay_profiles import Constant, Fluctuation
+from wavetele.common.network.config import GilbertElliottLoss, LinkConfig, NormalJitter
+from wavetele.common.network.link import LinkModel
 
 __all__ = ["BENCH_CONFIGS", "admit_cost_us"]
 

@@ -16,9 +16,8 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-
-from common.config import param
-from common.network.streams import Impairment, generator
+from wavetele.common.config import param
+from wavetele.common.network.streams import Impairment, generator
 
 __all__ = ["BlackoutSchedule", "Blackouts", "blackout_windows", "iter_windows"]
 

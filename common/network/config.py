@@ -12,10 +12,10 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from common.config import param, to_dict
-from common.delay_profiles import Constant, DelayProfile
-from common.network.blackouts import Blackouts
-from common.network.jitter import (
+from wavetele.common.config import param, to_dict
+from wavetele.common.delay_profiles import Constant, DelayProfile
+from wavetele.common.network.blackouts import Blackouts
+from wavetele.common.network.jitter import (
     HistogramJitter,
     Jitter,
     NormalJitter,
@@ -24,7 +24,7 @@ from common.network.jitter import (
     UniformJitter,
     allowance_s,
 )
-from common.network.loss import BernoulliLoss, FourStateLoss, GilbertElliottLoss, Loss, NoLoss
+from wavetele.common.network.loss import BernoulliLoss, FourStateLoss, GilbertElliottLoss, Loss, NoLoss
 
 __all__ = [
     "BernoulliLoss",

@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from common.config import ConfigError, param
-from common.csvseries import is_number, read_lines
+from wavetele.common.config import ConfigError, param
+from wavetele.common.csvseries import is_number, read_lines
 
 __all__ = [
     "PARETO_SHAPE",

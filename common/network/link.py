@@ -32,12 +32,12 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Literal
 
-from common.delay_profiles import DelayProfile, ProfileFn, Trace
-from common.network.blackouts import BlackoutSchedule
-from common.network.config import LinkConfig
-from common.network.jitter import Jitter
-from common.network.loss import LossProcess, loss_process
-from common.network.streams import Impairment, direction_code, generator, normals, profile_seed, uniforms
+from wavetele.common.delay_profiles import DelayProfile, ProfileFn, Trace
+from wavetele.common.network.blackouts import BlackoutSchedule
+from wavetele.common.network.config import LinkConfig
+from wavetele.common.network.jitter import Jitter
+from wavetele.common.network.loss import LossProcess, loss_process
+from wavetele.common.network.streams import Impairment, direction_code, generator, normals, profile_seed, uniforms
 
 __all__ = ["FATES", "Decision", "Fate", "LinkModel", "LinkStats"]
 

@@ -13,8 +13,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-
-from common.config import param
+from wavetele.common.config import param
 
 __all__ = [
     "BernoulliLoss",

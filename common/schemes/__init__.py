@@ -8,10 +8,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from common.compensator import WaveIntegralCompensator
-from common.control import MasterCoupler, PowerMaster, PowerSlave, SlaveCoupler, WaveMaster, WaveSlave
-from common.scenario import Scenario
-from common.waves import Impedance
+from wavetele.common.compensator import WaveIntegralCompensator
+from wavetele.common.control import MasterCoupler, PowerMaster, PowerSlave, SlaveCoupler, WaveMaster, WaveSlave
+from wavetele.common.scenario import Scenario
+from wavetele.common.waves import Impedance
 
 __all__ = ["SCHEMES", "compensator", "make_master_coupler", "make_slave_coupler", "register"]
 
@@ -54,4 +54,4 @@ for _mode in ("wave", "wave-integral", "wave-integral-id"):
     register(_mode, lambda sc, z: WaveMaster(z, compensator(sc, "master")), _wave_slave)
 
 # further schemes register on import (probe imports the others first: it wraps every registered master)
-from common.schemes import energy_monitor, lcs, pd_delay, probe, tdpa  # noqa: E402, F401
+from wavetele.common.schemes import energy_monitor, lcs, pd_delay, probe, tdpa  # noqa: E402, F401

@@ -35,11 +35,11 @@ from __future__ import annotations
 
 import math
 
-from common.receiver import ReceivePort
-from common.scenario import Scenario
-from common.schemes import register
-from common.schemes.shaping import ShapedWaveMaster, ShapedWaveSlave
-from common.waves import Impedance, Vec
+from wavetele.common.receiver import ReceivePort
+from wavetele.common.scenario import Scenario
+from wavetele.common.schemes import register
+from wavetele.common.schemes.shaping import ShapedWaveMaster, ShapedWaveSlave
+from wavetele.common.waves import Impedance, Vec
 
 __all__ = ["LcsGain"]
 

@@ -34,11 +34,11 @@ from __future__ import annotations
 
 import math
 
-from common.control import MasterCoupler, SlaveCoupler
-from common.receiver import ReceivePort
-from common.scenario import Scenario
-from common.schemes import register
-from common.waves import Impedance, Vec, clip_norm, dot, zeros
+from wavetele.common.control import MasterCoupler, SlaveCoupler
+from wavetele.common.receiver import ReceivePort
+from wavetele.common.scenario import Scenario
+from wavetele.common.schemes import register
+from wavetele.common.waves import Impedance, Vec, clip_norm, dot, zeros
 
 __all__ = ["PdDelayMaster", "PdDelaySlave", "pd_dampings"]
 

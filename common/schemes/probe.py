@@ -21,12 +21,12 @@ from __future__ import annotations
 
 import random
 
-from common.config import ConfigError
-from common.control import MasterCoupler
-from common.receiver import ReceivePort
-from common.scenario import Scenario
-from common.schemes import SCHEMES, MasterFactory, energy_monitor, lcs, pd_delay, register, tdpa  # noqa: F401  (wrapped below)
-from common.waves import Impedance, Vec
+from wavetele.common.config import ConfigError
+from wavetele.common.control import MasterCoupler
+from wavetele.common.receiver import ReceivePort
+from wavetele.common.scenario import Scenario
+from wavetele.common.schemes import SCHEMES, MasterFactory, energy_monitor, lcs, pd_delay, register, tdpa  # noqa: F401  (wrapped below)
+from wavetele.common.waves import Impedance, Vec
 
 __all__ = ["WAVE_MODES", "Dither", "ProbedMaster"]
 

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from common.control import WaveMaster, WaveSlave
-from common.receiver import ReceivePort
-from common.scenario import Scenario
-from common.waves import Impedance, Vec, zeros
+from wavetele.common.control import WaveMaster, WaveSlave
+from wavetele.common.receiver import ReceivePort
+from wavetele.common.scenario import Scenario
+from wavetele.common.waves import Impedance, Vec, zeros
 
 __all__ = ["ShapedWaveMaster", "ShapedWaveSlave", "Shaper", "WaveView", "shaped_wave"]
 

@@ -5,9 +5,8 @@ from __future__ import annotations
 import json
 
 import pytest
-
-from tests.e2e.netns import namespace_pair, why_unavailable
-from tests.e2e.procs import WAVETELE, procs
+from e2e.netns import namespace_pair, why_unavailable
+from e2e.procs import WAVETELE, procs
 
 pytestmark = [pytest.mark.e2e, pytest.mark.netns]
 REASON = why_unavailable()

@@ -6,13 +6,13 @@ import json
 
 import numpy as np
 import pytest
+from faults.runs import run_with_actions
+from wavetele.common.scenario import load_scenario
 
-from common.scenario import load_scenario
-from tests.faults.runs import run_with_actions
-from wavetele.mcap_series import station_table, truth_table
-from wavetele.recording import Recording
-from wavetele.sim_cmd import apply_overrides
-from wavetele.tomlout import dumps
+from wavetele.kit.tomlout import dumps
+from wavetele.recording.reader import Recording
+from wavetele.recording.series import station_table, truth_table
+from wavetele.sim.command import apply_overrides
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(180)]
 

@@ -6,12 +6,12 @@ import json
 import subprocess
 
 import pytest
+from e2e.procs import WAVETELE
+from wavetele.common.metrics import compute_metrics
+from wavetele.common.scenario import load_scenario
 
-from common.lockstep import simulate
-from common.metrics import compute_metrics
-from common.scenario import load_scenario
-from tests.e2e.procs import WAVETELE
-from wavetele.recording import Recording
+from wavetele.recording.reader import Recording
+from wavetele.sim.lockstep import simulate
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
 

@@ -6,10 +6,9 @@ import signal
 import time
 
 import pytest
-
-from common.packets import FLAG_HOLD
-from tests.e2e.observe import observer
-from tests.e2e.procs import WAVETELE, free_port, procs, wait_for
+from e2e.observe import observer
+from e2e.procs import WAVETELE, free_port, procs, wait_for
+from wavetele.common.packets import FLAG_HOLD
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(120)]
 

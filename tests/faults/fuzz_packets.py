@@ -2,14 +2,14 @@
 
 Two engines drive the same :func:`check_one`:
 
-* **atheris** (coverage-guided, libFuzzer) when it is installed: ``python -m tests.faults.fuzz_packets
+* **atheris** (coverage-guided, libFuzzer) when it is installed: ``python -m faults.fuzz_packets
   -max_total_time=60 [corpus_dir]`` from the repository root. atheris 3.1.0 is not on this machine's index; 3.0.0 builds here
   (gcc, no clang needed), but it is not a project dependency, so the default suite does not rely on it.
 * a **structure-aware mutation fuzzer** (pure Python, seeded, time-bounded): valid packets of 1–4 DOF
-  and every hostile class of ``tests.faults.hostile`` are mutated at the msgpack level (a field set
+  and every hostile class of ``faults.hostile`` are mutated at the msgpack level (a field set
   to an interesting value: NaN, ±inf, −0.0, 2⁶⁴−1, −2⁶³, huge strings, nested containers, bytes…)
   and at the byte level (flips, truncation, insertion, splicing two packets). ``python -m
-  tests.faults.fuzz_packets --seconds 600`` runs it longer than the test suite's 20 s.
+  faults.fuzz_packets --seconds 600`` runs it longer than the test suite's 20 s.
 
 Invariants: decode never raises and either names a known reason or returns a packet that is
 entirely valid for this receiver (session, direction, DOF, every number finite and in range,
@@ -27,8 +27,7 @@ import time
 
 import msgpack
 import numpy as np
-
-from common.packets import DROP_REASONS, M2S, MAX_PACKET_BYTES, SequenceGate, WavePacket, decode, encode
+from wavetele.common.packets import DROP_REASONS, M2S, MAX_PACKET_BYTES, SequenceGate, WavePacket, decode, encode
 
 __all__ = ["Target", "mutation_fuzz", "seed_corpus"]
 
@@ -92,7 +91,7 @@ def _same(a: WavePacket, b: WavePacket) -> bool:
 
 def seed_corpus() -> list[bytes]:
     """Valid packets (1–4 DOF, a few streams) and one of every hostile class, each with its DOF byte in front."""
-    from tests.faults.hostile import DECODE_CLASSES, GATE_CLASSES, forge
+    from faults.hostile import DECODE_CLASSES, GATE_CLASSES, forge
 
     rng = random.Random(1)
     out = []

@@ -14,8 +14,7 @@ import random
 from collections.abc import Callable
 
 import msgpack
-
-from common.packets import MAX_PACKET_BYTES, PROTOCOL_VERSION
+from wavetele.common.packets import MAX_PACKET_BYTES, PROTOCOL_VERSION
 
 __all__ = ["DECODE_CLASSES", "GATE_CLASSES", "forge", "pack"]
 

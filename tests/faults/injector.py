@@ -1,6 +1,6 @@
 """An attacker inside a session: captures a genuine stream, then fires hostile packets at its receiver's key.
 
-Every hostile packet is built from the newest captured genuine packet (see tests.faults.hostile)
+Every hostile packet is built from the newest captured genuine packet (see faults.hostile)
 so it differs from a valid one only in what its class names. Replays use captured packets of
 the right age: about half a second old (inside the receiver's 4096-packet window: *duplicate*)
 or more than five seconds old (*stale*). Far-ahead packets take decreasing sequence numbers,
@@ -18,9 +18,8 @@ from collections.abc import Iterable
 
 import msgpack
 import zenoh
-
-from common.packets import decode
-from tests.faults.hostile import DECODE_CLASSES, GATE_CLASSES, forge, pack
+from faults.hostile import DECODE_CLASSES, GATE_CLASSES, forge, pack
+from wavetele.common.packets import decode
 
 __all__ = ["ALL_REASONS", "Capture", "inject"]
 

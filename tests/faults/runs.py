@@ -1,8 +1,8 @@
 """Whole ``wavetele run``s for fault tests: a base scenario, the run in-process or as a command, its children by pid.
 
-Two ways to run, both the real orchestrator (``wavetele.run``) with real child processes:
+Two ways to run, both the real orchestrator (``wavetele.stack.run``) with real child processes:
 
-* :func:`run_with_actions` calls ``wavetele.run.run(RunConfig)`` (what ``wavetele run`` does
+* :func:`run_with_actions` calls ``wavetele.stack.run.run(RunConfig)`` (what ``wavetele run`` does
   after parsing) and gives the recorder one more listen endpoint on a free 127.0.0.1 port,
   so a test thread can join the session while it runs: reconfigure netem, inject packets,
   start a replacement station. The thread learns tick 0 from the master's ``meta``.
@@ -30,11 +30,10 @@ from pathlib import Path
 import msgpack
 import numpy as np
 import zenoh
-
-from common.keys import SessionKeys
-from common.metrics import aligned_error, stack_dofs
-from common.scenario import load_scenario
-from tests.e2e.procs import free_port, wait_for
+from e2e.procs import free_port, wait_for
+from wavetele.common.keys import SessionKeys
+from wavetele.common.metrics import aligned_error, stack_dofs
+from wavetele.common.scenario import load_scenario
 
 WAVETELE = [sys.executable, "-m", "wavetele.cli"]
 ROOT = Path(__file__).resolve().parents[2]
@@ -164,7 +163,7 @@ def _port_open(port: int) -> bool:
 def run_with_actions(scenario: Path, out: Path, session: str, actions: Callable[[Session], object] | None = None,
                      *, netem: bool = True, extra_args: dict[str, list[str]] | None = None) -> RunResult:  # fmt: skip
     """``wavetele run`` in this process, with ``actions(Session)`` on a thread inside the session while it runs."""
-    from wavetele.run import RunConfig, run
+    from wavetele.stack.run import RunConfig, run
 
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
@@ -299,8 +298,8 @@ class Tables:
 
 def read_maps(mcap: Path, keys: tuple[str, ...] = ("state/master", "state/slave", "netem/truth")) -> dict[str, list[dict]]:
     """Every map on these keys (below the session), in one pass over the file (the Recording API reads it once per key)."""
-    from wavetele.mcap_layout import suffix_of
-    from wavetele.recording import Recording
+    from wavetele.recording.layout import suffix_of
+    from wavetele.recording.reader import Recording
 
     rec = Recording(mcap)
     out: dict[str, list[dict]] = {k: [] for k in keys}

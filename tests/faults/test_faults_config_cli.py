@@ -17,14 +17,14 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from faults.runs import BASE_SCENARIO, ROOT, WAVETELE, replace_tables
 from mcap.reader import make_reader
+from wavetele.common.config import reference_rows
+from wavetele.common.scenario import Scenario
 
-from common.config import reference_rows
-from common.scenario import Scenario
-from tests.faults.runs import BASE_SCENARIO, ROOT, WAVETELE, replace_tables
+from wavetele.bench.synth import synthetic_scenario, write_mcap
 from wavetele.cli import main as cli
-from wavetele.mcap_synth import synthetic_scenario, write_mcap
-from wavetele.tomlout import dumps
+from wavetele.kit.tomlout import dumps
 
 pytestmark = pytest.mark.timeout(120)
 _BOUND = re.compile(r"\((?P<bounds>[^)]*)\)$")

@@ -14,8 +14,7 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from tests.faults.fuzz_packets import Target, mutation_fuzz
+from faults.fuzz_packets import Target, mutation_fuzz
 
 ROOT = Path(__file__).resolve().parents[2]
 BUDGET_S = float(os.environ.get("WAVETELE_FUZZ_S", "20"))
@@ -29,7 +28,7 @@ def test_mutation_fuzz_breaks_no_invariant():
 
 
 def test_seed_corpus_passes_the_target():
-    from tests.faults.fuzz_packets import seed_corpus
+    from faults.fuzz_packets import seed_corpus
 
     t = Target()
     for data in seed_corpus():
@@ -41,9 +40,9 @@ def test_seed_corpus_passes_the_target():
 @pytest.mark.timeout(BUDGET_S + 60)
 def test_atheris_coverage_guided_run(tmp_path):
     corpus = tmp_path / "corpus"
-    subprocess.run([sys.executable, "-m", "tests.faults.fuzz_packets", "--write-corpus", str(corpus)], cwd=ROOT, check=True)
+    subprocess.run([sys.executable, "-m", "faults.fuzz_packets", "--write-corpus", str(corpus)], cwd=ROOT / "tests", check=True)
     seconds = max(1, round(BUDGET_S / 2))
-    r = subprocess.run([sys.executable, "-m", "tests.faults.fuzz_packets", f"-max_total_time={seconds}", "-rss_limit_mb=2048",
+    r = subprocess.run([sys.executable, "-m", "faults.fuzz_packets", f"-max_total_time={seconds}", "-rss_limit_mb=2048",
                         f"-artifact_prefix={tmp_path}/", str(corpus)], cwd=ROOT, capture_output=True, text=True,
                        timeout=seconds + 50)  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]

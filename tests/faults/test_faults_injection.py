@@ -2,7 +2,7 @@
 
 ``wavetele run`` (netem in between, recorder on); the attacker joins the session, captures the
 genuine ``m2s/recv`` stream and from 4 s to 10 s publishes on the same key one hostile packet
-per millisecond, cycling through every class of tests.faults.hostile plus stale replays and
+per millisecond, cycling through every class of faults.hostile plus stale replays and
 far-ahead sequence numbers — as much traffic as the master itself. Then:
 
 * the slave's summary (``--summary-json``, also in metrics.json) counts every hostile packet
@@ -21,12 +21,12 @@ from collections import Counter
 
 import numpy as np
 import pytest
+from faults.injector import Capture, inject
+from faults.report import report
+from faults.runs import run_with_actions, tracking_error, write_scenario
+from wavetele.common.packets import M2S
 
-from common.packets import M2S
-from tests.faults.injector import Capture, inject
-from tests.faults.report import report
-from tests.faults.runs import run_with_actions, tracking_error, write_scenario
-from wavetele.recording import Recording
+from wavetele.recording.reader import Recording
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 

@@ -27,11 +27,11 @@ from collections import Counter
 
 import numpy as np
 import pytest
+from faults.report import report
+from faults.runs import Session, recovery_time, run_with_actions, tables, tracking_error, write_scenario
 
-from tests.faults.report import report
-from tests.faults.runs import Session, recovery_time, run_with_actions, tables, tracking_error, write_scenario
-from wavetele.recording import Recording
-from wavetele.runfiles import load_npz
+from wavetele.analysis.runfiles import load_npz
+from wavetele.recording.reader import Recording
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow, pytest.mark.timeout(420)]
 
@@ -75,7 +75,7 @@ def _both(update: dict) -> dict:
 
 def _schedule(s: Session) -> dict:
     """Change netem at the phase edges; returns when each change was acknowledged (s after tick 0)."""
-    from netem.control import set_config
+    from wavetele.netem.control import set_config
 
     key, done = s.keys.netem_control, {}
     steps = [

@@ -15,11 +15,10 @@ from collections import Counter
 import msgpack
 import numpy as np
 import pytest
+from faults.hostile import DECODE_CLASSES, GATE_CLASSES, forge
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from common.packets import DROP_REASONS, M2S, SequenceGate, WavePacket, decode, encode
-from tests.faults.hostile import DECODE_CLASSES, GATE_CLASSES, forge
+from wavetele.common.packets import DROP_REASONS, M2S, SequenceGate, WavePacket, decode, encode
 
 pytestmark = pytest.mark.timeout(120)
 SESSION = "fault-sess"

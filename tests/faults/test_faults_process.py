@@ -14,11 +14,9 @@ import time
 
 import numpy as np
 import pytest
-
-from common.packets import FLAG_HOLD
-from tests.e2e.procs import wait_for
-from tests.faults.report import report
-from tests.faults.runs import (
+from e2e.procs import wait_for
+from faults.report import report
+from faults.runs import (
     WAVETELE,
     children,
     kill9,
@@ -31,7 +29,9 @@ from tests.faults.runs import (
     wait_children,
     write_scenario,
 )
-from wavetele.recording import Recording
+from wavetele.common.packets import FLAG_HOLD
+
+from wavetele.recording.reader import Recording
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 

@@ -23,10 +23,8 @@ import subprocess
 import time
 
 import pytest
-from mcap.reader import make_reader
-
-from tests.e2e.procs import wait_for
-from tests.faults.runs import (
+from e2e.procs import wait_for
+from faults.runs import (
     ROOT,
     WAVETELE,
     children,
@@ -37,7 +35,9 @@ from tests.faults.runs import (
     wait_children,
     write_scenario,
 )
-from wavetele.recording import Recording
+from mcap.reader import make_reader
+
+from wavetele.recording.reader import Recording
 
 pytestmark = [pytest.mark.e2e]
 

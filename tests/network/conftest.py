@@ -7,8 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-
-from common.network import Decision, LinkConfig, LinkModel
+from wavetele.common.network import Decision, LinkConfig, LinkModel
 
 
 @dataclass

@@ -9,10 +9,9 @@ import tomllib
 from pathlib import Path
 
 import pytest
-
-from common.config import ConfigError, load, reference_rows, replace_path
-from common.delay_profiles import Fluctuation
-from common.network import (
+from wavetele.common.config import ConfigError, load, reference_rows, replace_path
+from wavetele.common.delay_profiles import Fluctuation
+from wavetele.common.network import (
     Blackouts,
     FourStateLoss,
     GilbertElliottLoss,
@@ -155,6 +154,6 @@ def test_readme_documents_every_option():
 
 
 def test_importing_the_model_pulls_in_no_transport():
-    code = "import sys, common.network; print(sorted(m for m in ('zenoh', 'mcap', 'scipy') if m in sys.modules))"
+    code = "import sys, wavetele.common.network; print(sorted(m for m in ('zenoh', 'mcap', 'scipy') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=README.parents[2])
     assert out.stdout.strip() == "[]"

@@ -7,9 +7,8 @@ import math
 import numpy as np
 import pytest
 from scipy import integrate, stats
-
-from common.delay_profiles import Constant
-from common.network import (
+from wavetele.common.delay_profiles import Constant
+from wavetele.common.network import (
     HistogramJitter,
     LinkConfig,
     NormalJitter,
@@ -17,7 +16,7 @@ from common.network import (
     ParetoNormalJitter,
     UniformJitter,
 )
-from common.network.jitter import allowance_s, paretonormal_scale
+from wavetele.common.network.jitter import allowance_s, paretonormal_scale
 
 ALPHA = 0.01
 BASE_S = 1.0  # far above any negative jitter, so the clamp at 0 never acts

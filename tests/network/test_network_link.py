@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from common.delay_profiles import Constant, Fluctuation, PiecewiseLinear, Step, Trace
-from common.network import (
+from wavetele.common.delay_profiles import Constant, Fluctuation, PiecewiseLinear, Step, Trace
+from wavetele.common.network import (
     Blackouts,
     GilbertElliottLoss,
     LinkConfig,
@@ -21,7 +20,7 @@ from common.network import (
     UniformJitter,
     blackout_windows,
 )
-from common.network.bench import BENCH_CONFIGS, admit_cost_us
+from wavetele.common.network.bench import BENCH_CONFIGS, admit_cost_us
 
 FALL = Step(before_s=6.0, after_s=0.1, at_s=2.0)  # falls 5.9 s at once: far faster than real time
 

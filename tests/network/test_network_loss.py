@@ -6,9 +6,8 @@ import math
 
 import numpy as np
 import pytest
-
-from common.delay_profiles import Constant
-from common.network import BernoulliLoss, FourStateLoss, GilbertElliottLoss, LinkConfig, NoLoss
+from wavetele.common.delay_profiles import Constant
+from wavetele.common.network import BernoulliLoss, FourStateLoss, GilbertElliottLoss, LinkConfig, NoLoss
 
 
 def _lost(run_link, loss, n: int, seed: int = 0) -> np.ndarray:

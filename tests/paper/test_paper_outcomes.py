@@ -10,12 +10,12 @@ import functools
 
 import numpy as np
 import pytest
+from wavetele.common.metrics import compute_metrics
+from wavetele.common.scenario import load_scenario
 
-from common.lockstep import simulate
-from common.metrics import compute_metrics
-from common.scenario import load_scenario
-from wavetele.paper import channel_distortion
-from wavetele.sim_cmd import apply_overrides
+from wavetele.sim.command import apply_overrides
+from wavetele.sim.lockstep import simulate
+from wavetele.study.paper import channel_distortion
 
 pytestmark = pytest.mark.timeout(120)
 

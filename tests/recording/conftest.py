@@ -20,12 +20,12 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from wavetele.mcap_bench import free_endpoint, local_argv, local_zenoh_config, query_status
-from wavetele.mcap_synth import synthetic_scenario, write_mcap
-from wavetele.zenoh_session import open_session
+from wavetele.bench.recording import free_endpoint, local_argv, local_zenoh_config, query_status
+from wavetele.bench.synth import synthetic_scenario, write_mcap
+from wavetele.kit.zenoh_session import open_session
 
 WAVETELE = [sys.executable, "-m", "wavetele.cli"]
-SYNTH = [sys.executable, "-m", "wavetele.mcap_synth"]
+SYNTH = [sys.executable, "-m", "wavetele.bench.synth"]
 SAMPLE = Path(__file__).resolve().parents[2] / "recordings" / "sample.mcap"
 
 

@@ -7,12 +7,12 @@ import subprocess
 
 import pytest
 from mcap.reader import make_reader
+from recording.conftest import WAVETELE
 
-from tests.recording.conftest import WAVETELE
-from wavetele.mcap_layout import McapSink
-from wavetele.mcap_open import RecordingError, SalvageReport, salvage
-from wavetele.recording import Recording
-from wavetele.recover import recover
+from wavetele.recording.layout import McapSink
+from wavetele.recording.mcap_file import RecordingError, SalvageReport, salvage
+from wavetele.recording.reader import Recording
+from wavetele.recording.recover import recover
 
 
 def _flushed_file(path, *, chunks: int = 4, per_chunk: int = 50, tail: int = 20) -> list[bytes]:

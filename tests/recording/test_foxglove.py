@@ -10,12 +10,12 @@ import jsonschema
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from recording.conftest import WAVETELE
+from wavetele.common.packets import WavePacket
 
-from common.packets import WavePacket
-from tests.recording.conftest import WAVETELE
-from wavetele.export import export_foxglove
-from wavetele.foxglove import KIND_SCHEMAS, json_value, state_schema
-from wavetele.recording import Recording
+from wavetele.analysis.export import export_foxglove
+from wavetele.analysis.foxglove import KIND_SCHEMAS, json_value, state_schema
+from wavetele.recording.reader import Recording
 
 Validator = jsonschema.Draft202012Validator
 

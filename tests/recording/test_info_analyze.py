@@ -6,17 +6,17 @@ import json
 import subprocess
 
 import pytest
+from recording.conftest import SAMPLE, WAVETELE
+from wavetele.common.packets import WavePacket, encode
+from wavetele.common.stations import MASTER_FIELDS, SLAVE_FIELDS
 
-from common.lockstep import simulate
-from common.packets import WavePacket, encode
-from common.stations import MASTER_FIELDS, SLAVE_FIELDS
-from tests.recording.conftest import SAMPLE, WAVETELE
-from wavetele.analyze import analyze
-from wavetele.info import describe, seq_stats
-from wavetele.mcap_layout import McapSink, stamp
-from wavetele.mcap_synth import synthetic_scenario
-from wavetele.recording import Recording
-from wavetele.runfiles import write_outputs
+from wavetele.analysis.analyze import analyze
+from wavetele.analysis.info import describe, seq_stats
+from wavetele.analysis.runfiles import write_outputs
+from wavetele.bench.synth import synthetic_scenario
+from wavetele.recording.layout import McapSink, stamp
+from wavetele.recording.reader import Recording
+from wavetele.sim.lockstep import simulate
 
 
 def test_seq_stats_counts_gaps_duplicates_and_reordering():

@@ -5,10 +5,10 @@ from __future__ import annotations
 import msgpack
 import pytest
 from mcap.reader import make_reader
+from wavetele.common.packets import WavePacket, encode
+from wavetele.common.telemetry import encode_state
 
-from common.packets import WavePacket, encode
-from common.telemetry import encode_state
-from wavetele.mcap_layout import McapSink, kind_of, msgpack_spec, stamp, suffix_of
+from wavetele.recording.layout import McapSink, kind_of, msgpack_spec, stamp, suffix_of
 
 RECV = 5_000
 

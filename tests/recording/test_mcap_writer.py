@@ -10,7 +10,7 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from wavetele.mcap_writer import ChunkedWriter
+from wavetele.recording.writer import ChunkedWriter
 
 
 def _script(seed: int) -> list[tuple]:

@@ -1,6 +1,6 @@
 """The recorder as a real process: what several publishers published is what the file holds; stops, kills, bad paths.
 
-Publishers are ``python -m wavetele.mcap_synth`` processes, each publishing one role's keys
+Publishers are ``python -m wavetele.bench.synth`` processes, each publishing one role's keys
 of the same deterministic synthetic session (master, slave, netem: the real stations and
 link model), so the recorder must hear three peers — the "slave" listens on the test's
 endpoint as the rendezvous, the others and the recorder connect to it and reach each other
@@ -15,13 +15,13 @@ import time
 
 import pytest
 from mcap.reader import make_reader
+from recording.conftest import SYNTH, WAVETELE, recorder_argv, wait_for, wait_recorder
 
-from tests.recording.conftest import SYNTH, WAVETELE, recorder_argv, wait_for, wait_recorder
-from wavetele.mcap_bench import local_argv, query_status
-from wavetele.mcap_layout import kind_of
-from wavetele.mcap_synth import digest, synthetic_samples, synthetic_scenario
-from wavetele.recording import Recording
-from wavetele.tomlout import dumps
+from wavetele.bench.recording import local_argv, query_status
+from wavetele.bench.synth import digest, synthetic_samples, synthetic_scenario
+from wavetele.kit.tomlout import dumps
+from wavetele.recording.layout import kind_of
+from wavetele.recording.reader import Recording
 
 pytestmark = pytest.mark.e2e
 

@@ -6,12 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from wavetele.common.metrics import compute_metrics
+from wavetele.common.packets import WavePacket
 
-from common.lockstep import simulate
-from common.metrics import compute_metrics
-from common.packets import WavePacket
-from wavetele.mcap_synth import synthetic_scenario
-from wavetele.recording import Recording, select_topics
+from wavetele.bench.synth import synthetic_scenario
+from wavetele.recording.reader import Recording, select_topics
+from wavetele.sim.lockstep import simulate
 
 
 def test_channels_session_metadata_and_scenario(synth_file):

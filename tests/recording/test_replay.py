@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from recording.conftest import SAMPLE, WAVETELE, recorder_argv, wait_for, wait_recorder
 
-from tests.recording.conftest import SAMPLE, WAVETELE, recorder_argv, wait_for, wait_recorder
-from wavetele.mcap_bench import local_argv, query_status
-from wavetele.mcap_synth import digest
-from wavetele.recording import Recording
-from wavetele.replay import ReplayConfig, load_schedule, parse_remap, remap_key
+from wavetele.bench.recording import local_argv, query_status
+from wavetele.bench.synth import digest
+from wavetele.recording.reader import Recording
+from wavetele.recording.replay import ReplayConfig, load_schedule, parse_remap, remap_key
 
 NOT_REPLAYED = ["alive/*", "meta/record", "meta/replay"]  # the recorder's own, the replay's own
 

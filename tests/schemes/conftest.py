@@ -9,11 +9,11 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
+from wavetele.common.packets import SequenceGate, WavePacket
+from wavetele.common.receiver import ReceivePort
+from wavetele.common.scenario import Scenario, load_scenario
 
-from common.packets import SequenceGate, WavePacket
-from common.receiver import ReceivePort
-from common.scenario import Scenario, load_scenario
-from wavetele.sim_cmd import apply_overrides
+from wavetele.sim.command import apply_overrides
 
 DT = 0.001
 

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from common.identification import CorrelationPlusEstimator, IdentificationConfig, make_estimator
+from wavetele.common.identification import CorrelationPlusEstimator, IdentificationConfig, make_estimator
 
 DT = 0.001
 

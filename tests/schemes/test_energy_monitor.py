@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from wavetele.common.metrics import compute_metrics
+from wavetele.common.schemes.energy_monitor import EnergyMonitor
+from wavetele.common.schemes.shaping import shaped_wave
 
-from common.lockstep import simulate
-from common.metrics import compute_metrics
-from common.schemes.energy_monitor import EnergyMonitor
-from common.schemes.shaping import shaped_wave
+from wavetele.sim.lockstep import simulate
 
 DT = 0.001
 RESERVE = 0.005

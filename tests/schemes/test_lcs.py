@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from wavetele.common.metrics import compute_metrics
+from wavetele.common.schemes.lcs import LcsGain
+from wavetele.common.schemes.shaping import shaped_wave
 
-from common.lockstep import simulate
-from common.metrics import compute_metrics
-from common.schemes.lcs import LcsGain
-from common.schemes.shaping import shaped_wave
+from wavetele.sim.lockstep import simulate
 
 DT = 0.001
 WINDOW_S = 0.05

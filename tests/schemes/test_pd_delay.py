@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from wavetele.common.metrics import compute_metrics
+from wavetele.common.schemes.pd_delay import pd_dampings
 
-from common.lockstep import simulate
-from common.metrics import compute_metrics
-from common.schemes.pd_delay import pd_dampings
+from wavetele.sim.lockstep import simulate
 
 DELAYS = {
     "constant 1 s": ("{kind='constant', value_s=1.0}", 1.0),

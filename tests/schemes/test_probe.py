@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from common.config import ConfigError
-from common.control import WaveMaster
-from common.schemes import make_master_coupler
-from common.schemes.probe import Dither, ProbedMaster
-from common.stations import MasterStation
-from common.waves import impedance
+from wavetele.common.config import ConfigError
+from wavetele.common.control import WaveMaster
+from wavetele.common.schemes import make_master_coupler
+from wavetele.common.schemes.probe import Dither, ProbedMaster
+from wavetele.common.stations import MasterStation
+from wavetele.common.waves import impedance
 
 
 def test_dither_is_three_level_zero_mean_and_never_drifts():

@@ -6,10 +6,9 @@ import dataclasses
 import tomllib
 
 import pytest
-
-from common.scenario import MODES, shipped_path
-from common.scheme_params import SchemeParams
-from common.schemes import SCHEMES
+from wavetele.common.scenario import MODES, shipped_path
+from wavetele.common.scheme_params import SchemeParams
+from wavetele.common.schemes import SCHEMES
 
 NEW = {"lcs": "lcs", "energy-monitor": "energy_monitor", "tdpa": "tdpa", "pd-delay": "pd_delay"}
 

@@ -6,9 +6,8 @@ import math
 
 import numpy as np
 import pytest
-
-from common.compensator import WaveIntegralCompensator
-from common.sigma_rule import SigmaRule
+from wavetele.common.compensator import WaveIntegralCompensator
+from wavetele.common.sigma_rule import SigmaRule
 
 
 def test_rule_is_the_bandwidth_of_each_sides_plant(scenario):

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from wavetele.common.metrics import compute_metrics
+from wavetele.common.schemes.tdpa import TdpaMaster, TdpaSlave
 
-from common.lockstep import simulate
-from common.metrics import compute_metrics
-from common.schemes.tdpa import TdpaMaster, TdpaSlave
+from wavetele.sim.lockstep import simulate
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """The other machine on the shared network: tries to join the secure session, and to disturb it once it may.
 
-``python -m tests.security.attacker MODE CONFIG.json5 [--peer PEER.json5] --session S --out RESULT.json``
+``python -m security.attacker MODE CONFIG.json5 [--peer PEER.json5] --session S --out RESULT.json``
 
 * ``connect``: open a session with CONFIG and report whether Zenoh let it (a missing or foreign
   certificate, or plain TCP against the TLS listener, must fail).
@@ -22,11 +22,10 @@ from collections import Counter
 from pathlib import Path
 
 import zenoh
-
-from common.keys import SessionKeys
-from common.packets import M2S
-from tests.faults.hostile import pack
-from tests.faults.injector import Capture, inject
+from faults.hostile import pack
+from faults.injector import Capture, inject
+from wavetele.common.keys import SessionKeys
+from wavetele.common.packets import M2S
 
 
 def _config(path: str) -> zenoh.Config:

@@ -3,7 +3,7 @@
 Namespace B ("the robot's machine"): the TLS router holding the access control, and the slave.
 Namespace A ("the operator's machine", also the shared network's other hosts): master, netem
 and the attacker. All wavetele processes are clients of the router with their own certificate
-(``python -m wavetele.security.certs``). Checked:
+(``python -m wavetele.kit.security.certs``). Checked:
 
 * no certificate, a certificate from another CA (even with CN ``master``), or plain TCP: no link;
 * a member without publishing rights (``observer``) can listen, but its packets on the slave's
@@ -24,12 +24,12 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from e2e.netns import namespace_pair, why_unavailable
+from e2e.procs import WAVETELE, procs, wait_for
+from faults.runs import ROOT, write_scenario
 
-from tests.e2e.netns import namespace_pair, why_unavailable
-from tests.e2e.procs import WAVETELE, procs, wait_for
-from tests.faults.runs import ROOT, write_scenario
-from wavetele.security.certs import available_backend, make_ca, make_cert, make_material
-from wavetele.security.profile import acl, client_config, write_profile
+from wavetele.kit.security.certs import available_backend, make_ca, make_cert, make_material
+from wavetele.kit.security.profile import acl, client_config, write_profile
 
 pytestmark = pytest.mark.timeout(60)
 REASON = why_unavailable()
@@ -68,7 +68,7 @@ def test_the_acl_grants_each_role_only_its_own_keys():
 
 @pytest.mark.skipif(BACKEND is None, reason="no certificate backend: neither the cryptography package nor openssl")
 def test_the_certificate_command_makes_verifiable_material(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "wavetele.security.certs", str(tmp_path / "m"), "--session", "lab",
+    r = subprocess.run([sys.executable, "-m", "wavetele.kit.security.certs", str(tmp_path / "m"), "--session", "lab",
                         "--router", "192.0.2.7:7448", "--roles", "router", "slave"], capture_output=True, text=True, cwd=ROOT)  # fmt: skip
     assert r.returncode == 0, r.stderr
     names = sorted(p.name for p in (tmp_path / "m").iterdir())
@@ -121,13 +121,11 @@ def test_strangers_cannot_connect_and_members_cannot_disturb(tmp_path):
         results = {}
         for name, path in strangers.items():
             out = tmp_path / f"{name}.result.json"
-            ps.start(
-                name, [sys.executable, "-m", "tests.security.attacker", "connect", str(path), "--out", str(out)], prefix=in_a
-            )
+            ps.start(name, [sys.executable, "-m", "security.attacker", "connect", str(path), "--out", str(out)], prefix=in_a)
             assert ps.wait(name, 60) == 0, ps.log(name)
             results[name] = json.loads(out.read_text())
         out = tmp_path / "inject.result.json"
-        ps.start("attack", [sys.executable, "-m", "tests.security.attacker", "inject", str(cfg["observer"]), "--peer",
+        ps.start("attack", [sys.executable, "-m", "security.attacker", "inject", str(cfg["observer"]), "--peer",
                             str(certs / "netem.json5"), "--session", session, "--out", str(out)], prefix=in_a)  # fmt: skip
         assert ps.wait("attack", 150) == 0, ps.log("attack")
         attack = json.loads(out.read_text())
@@ -150,6 +148,6 @@ def test_strangers_cannot_connect_and_members_cannot_disturb(tmp_path):
     assert {r: counted.get(r, 0) for r in sent} == sent, f"sent {sent}, counted {counted}"
     assert gate["newest"] > 5000 and master["gate"]["newest"] > 5000, (gate, master["gate"])
     assert slave["clock_offset_ns"] is not None
-    from tests.faults.report import report
+    from faults.report import report
 
     report("security-netns", strangers=results, attack=attack, slave_rejected=counted, slave_newest=gate["newest"])

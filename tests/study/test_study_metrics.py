@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from common.metrics_extended import EXTENDED_KEYS, extended_metrics
-from common.plant import Wall
-from common.scenario import Scenario
+from wavetele.common.metrics_extended import EXTENDED_KEYS, extended_metrics
+from wavetele.common.plant import Wall
+from wavetele.common.scenario import Scenario
 
 DT = 0.01
 

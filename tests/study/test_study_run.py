@@ -6,9 +6,10 @@ import json
 
 import pytest
 
-from common.lockstep import simulate
-from wavetele import cli, study_runs
-from wavetele.study import StudyConfig, run_study
+from wavetele import cli
+from wavetele.sim.lockstep import simulate
+from wavetele.study import runs as study_runs
+from wavetele.study.command import StudyConfig, run_study
 
 pytestmark = pytest.mark.timeout(120)
 

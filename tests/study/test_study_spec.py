@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import pytest
+from wavetele.common.config import ConfigError
+from wavetele.common.scenario import MODES
 
-from common.config import ConfigError
-from common.scenario import MODES
-from wavetele.study_plan import build_scenario, plan
-from wavetele.study_spec import load_studies, shipped_specs
+from wavetele.study.plan import build_scenario, plan
+from wavetele.study.spec import load_studies, shipped_specs
 
 GRID = """
 [study]

@@ -11,8 +11,7 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
-
-from common.scenario import ControlSection, Scenario, scenario_from_dict
+from wavetele.common.scenario import ControlSection, Scenario, scenario_from_dict
 
 
 def _control_fields() -> set[str]:

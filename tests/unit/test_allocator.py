@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from wavetele.allocator import heap_stats
+from wavetele.recording.allocator import heap_stats
 
 pytestmark = pytest.mark.skipif(heap_stats() is None, reason="not glibc")
 
@@ -23,7 +23,7 @@ def test_heap_stats_counts_a_large_block_as_mapped() -> None:
 
 _SECOND_BLOCK = """
 import sys
-from wavetele.allocator import heap_stats, map_large
+from wavetele.recording.allocator import heap_stats, map_large
 if sys.argv[1] == "map":
     map_large(128 << 10)
 first = bytearray(2 << 20)

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from wavetele.soak import _growth
+from wavetele.bench.soak import _growth
 
 _MIB = 1024  # samples are in KiB
 

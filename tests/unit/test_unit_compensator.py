@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from wavetele.common.compensator import WaveIntegralCompensator
+from wavetele.common.metrics import aligned_error, stack_dofs
 
-from common.compensator import WaveIntegralCompensator
-from common.lockstep import simulate
-from common.metrics import aligned_error, stack_dofs
+from wavetele.sim.lockstep import simulate
 
 DT = 0.001
 

@@ -7,12 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from wavetele.common.config import ConfigError, load, load_toml, param, reference_rows, replace_path, to_dict
+from wavetele.common.scenario import MODES, Scenario, load_scenario, reference_table, scenario_from_dict, shipped_scenarios
+from wavetele.common.stations import MasterStation, SlaveStation
+from wavetele.common.waves import impedance
 
-from common.config import ConfigError, load, load_toml, param, reference_rows, replace_path, to_dict
-from common.lockstep import simulate
-from common.scenario import MODES, Scenario, load_scenario, reference_table, scenario_from_dict, shipped_scenarios
-from common.stations import MasterStation, SlaveStation
-from common.waves import impedance
+from wavetele.sim.lockstep import simulate
 
 
 def write(tmp_path: Path, text: str, name: str = "sc.toml") -> Path:

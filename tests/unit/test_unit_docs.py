@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from common.scenario import reference_table
+from wavetele.common.scenario import reference_table
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from wavetele.common.energy import PortEnergy, stored_in_flight
 
-from common.energy import PortEnergy, stored_in_flight
-from common.lockstep import simulate
+from wavetele.sim.lockstep import simulate
 
 FAST = settings(max_examples=100, deadline=None)
 DT = 0.001

@@ -6,17 +6,17 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from common.identification import (
+from wavetele.common.identification import (
     CorrelationEstimator,
     GccPhatEstimator,
     IdentificationConfig,
     TimestampEstimator,
     make_estimator,
 )
-from common.identification.base import ExcitationGuard, PeakTracker
-from common.identification.gcc_phat import cross_correlation_fft
-from common.lockstep import simulate
+from wavetele.common.identification.base import ExcitationGuard, PeakTracker
+from wavetele.common.identification.gcc_phat import cross_correlation_fft
+
+from wavetele.sim.lockstep import simulate
 
 DT = 0.001
 

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from wavetele.common.stations import MASTER_FIELDS, SLAVE_FIELDS, expand_fields
 
-from common.lockstep import simulate
-from common.stations import MASTER_FIELDS, SLAVE_FIELDS, expand_fields
+from wavetele.sim.lockstep import simulate
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -96,8 +96,8 @@ def test_importing_common_pulls_in_neither_zenoh_nor_mcap():
     code = textwrap.dedent(
         """
         import importlib, pkgutil, sys
-        import common
-        for m in pkgutil.walk_packages(common.__path__, "common."):
+        import wavetele.common
+        for m in pkgutil.walk_packages(wavetele.common.__path__, "wavetele.common."):
             importlib.import_module(m.name)
         bad = sorted(n for n in sys.modules if n.split(".")[0] in ("zenoh", "mcap", "mcap_protobuf"))
         print(",".join(bad))

@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from wavetele.common.metrics import METRIC_KEYS, aligned_error, compute_metrics, settle_times, stack_dofs
 
-from common.lockstep import simulate
-from common.metrics import METRIC_KEYS, aligned_error, compute_metrics, settle_times, stack_dofs
+from wavetele.sim.lockstep import simulate
 
 DT = 0.01
 

@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from common.packets import (
+from wavetele.common.packets import (
     DROP_REASONS,
     M2S,
     MAX_PACKET_BYTES,

@@ -9,10 +9,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from common.config import ConfigError
-from common.csvseries import read_series
-from common.delay_profiles import (
+from wavetele.common.config import ConfigError
+from wavetele.common.csvseries import read_series
+from wavetele.common.delay_profiles import (
     Constant,
     Fluctuation,
     PiecewiseLinear,
@@ -25,9 +24,9 @@ from common.delay_profiles import (
     Trace,
     load_trace,
 )
-from common.plant import FreeSpace, MassDamper, Operator, Wall, environment_force
-from common.sigma import SigmaSchedule, TrendFilter
-from common.signals import SineRef, SquareRef, StepRef
+from wavetele.common.plant import FreeSpace, MassDamper, Operator, Wall, environment_force
+from wavetele.common.sigma import SigmaSchedule, TrendFilter
+from wavetele.common.signals import SineRef, SquareRef, StepRef
 
 PROFILES = [
     Constant(1.25),

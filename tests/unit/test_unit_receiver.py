@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from common.identification import CorrelationEstimator, IdentificationConfig
-from common.packets import SequenceGate, WavePacket
-from common.receiver import ReceivePort, project
+from wavetele.common.identification import CorrelationEstimator, IdentificationConfig
+from wavetele.common.packets import SequenceGate, WavePacket
+from wavetele.common.receiver import ReceivePort, project
 
 DT = 0.001
 DT_NS = 1_000_000

@@ -13,8 +13,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from common.waves import MatrixImpedance, ScalarImpedance, clip_norm, dot, impedance
+from wavetele.common.waves import MatrixImpedance, ScalarImpedance, clip_norm, dot, impedance
 
 FAST = settings(max_examples=150, deadline=None)
 REL = 1e-9

@@ -1,0 +1,86 @@
+"""Figures of a run: one overview of positions, velocities, forces, delay, σ and energy."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from wavetele.common.metrics import stack_dofs
+
+__all__ = ["overview", "save"]
+
+
+def _col(series: dict, name: str) -> np.ndarray | None:
+    try:
+        return stack_dofs(series, name)[:, 0]
+    except KeyError:
+        return None
+
+
+def overview(series: dict, title: str) -> plt.Figure:
+    """Six stacked panels sharing the time axis (DOF 0 for n-DOF runs)."""
+    t = np.asarray(series["master.t"])
+    fig, axes = plt.subplots(6, 1, figsize=(10, 13), sharex=True)
+    ax = axes[0]
+    ref = _col(series, "master.ref")
+    if ref is not None:
+        ax.plot(t, ref, color="0.6", lw=1, ls="--", label="reference")
+    ax.plot(t, _col(series, "master.x"), label="master $x_m$")
+    ax.plot(t, _col(series, "slave.x"), label="slave $x_s$")
+    ax.set_ylabel("position [m]")
+    ax.legend(loc="upper right", fontsize=8)
+    ax = axes[1]
+    ax.plot(t, _col(series, "master.v"), label="master $\\dot x_m$")
+    ax.plot(t, _col(series, "slave.v"), label="slave $\\dot x_s$")
+    ax.set_ylabel("velocity [m/s]")
+    ax.legend(loc="upper right", fontsize=8)
+    ax = axes[2]
+    ax.plot(t, _col(series, "master.f_operator"), label="operator $F_h$")
+    ax.plot(t, _col(series, "master.f_feedback"), label="feedback $F_m$")
+    ax.plot(t, _col(series, "slave.f_actuator"), label="slave $F_s$")
+    f_env = _col(series, "slave.f_env")
+    if f_env is not None and np.any(f_env):
+        ax.plot(t, f_env, label="environment $F_e$")
+    ax.set_ylabel("force [N]")
+    ax.legend(loc="upper right", fontsize=8)
+    ax = axes[3]
+    ax.plot(t, series["net.fwd_delay"], color="k", lw=1.2, label="true $T_f$ (held packet)")
+    conf = np.asarray(series["slave.tau_conf"])
+    tau_hat = np.where(conf > 0, series["slave.tau_hat"], np.nan)
+    ax.plot(t, tau_hat, color="C3", lw=1, label="identified $\\hat\\tau$")
+    ax.set_ylabel("delay [s]")
+    ax.legend(loc="upper right", fontsize=8)
+    ax = axes[4]
+    ax.plot(t, series["slave.sigma"], color="C4", label="σ (slave)")
+    delta = _col(series, "slave.delta")
+    if delta is not None and np.any(delta):
+        ax2 = ax.twinx()
+        ax2.plot(t, delta, color="C5", lw=0.8, label="Δ")
+        ax2.set_ylabel("Δ [√W·s]")
+    ax.set_ylabel("σ [1/s]")
+    ax.legend(loc="upper right", fontsize=8)
+    ax = axes[5]
+    e_m = np.asarray(series["master.e_in"]) - np.asarray(series["master.e_out"])
+    e_s = np.asarray(series["slave.e_in"]) - np.asarray(series["slave.e_out"])
+    ax.plot(t, e_m + e_s, color="k", label="stored in channel")
+    ax.plot(t, e_m, lw=0.8, label="in at master port")
+    ax.plot(t, e_s, lw=0.8, label="in at slave port")
+    ax.axhline(0, color="0.5", lw=0.5)
+    ax.set_ylabel("energy [J]")
+    ax.set_xlabel("time [s]")
+    ax.legend(loc="upper right", fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def save(fig: plt.Figure, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

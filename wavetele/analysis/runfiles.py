@@ -1,0 +1,61 @@
+"""What every run leaves in its output folder: series, metrics.json and the overview plot."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from wavetele.analysis import plots
+from wavetele.common.metrics import METRIC_KEYS, compute_metrics
+from wavetele.common.metrics_extended import extended_metrics
+from wavetele.common.scenario import Scenario
+
+__all__ = ["headline_json", "json_safe", "load_npz", "save_series", "write_outputs"]
+
+
+def json_safe(obj):
+    """Metrics as strict JSON: NaN and ±inf become null, numpy scalars plain numbers."""
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def headline_json(metrics: dict) -> str:
+    """The one-line summary ``sim`` and ``run`` print: the headline metrics as JSON."""
+    return json.dumps({k: json_safe(metrics.get(k)) for k in METRIC_KEYS})
+
+
+def save_series(path: Path, series: dict, meta: dict) -> Path:
+    """The per-tick series as a compressed ``.npz`` (one array per key, ``meta`` as JSON)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, __meta__=np.array(json.dumps(json_safe(meta))), **series)
+    return path
+
+
+def load_npz(path: Path) -> tuple[dict, dict]:
+    with np.load(path, allow_pickle=False) as z:
+        meta = json.loads(str(z["__meta__"])) if "__meta__" in z.files else {}
+        return {k: z[k] for k in z.files if k != "__meta__"}, meta
+
+
+def write_outputs(out: Path, sc: Scenario, series: dict, extra: dict | None = None, *, title: str | None = None) -> dict:
+    """Compute metrics, write ``metrics.json``, ``series.npz`` and ``overview.png``; return the metrics."""
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = compute_metrics(
+        series, mode=sc.control.mode, max_position_m=sc.stability.max_position_m, growth_ratio=sc.stability.growth_ratio
+    )
+    metrics.update(extended_metrics(series, sc))
+    metrics.update(extra or {})
+    (out / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2) + "\n", encoding="utf-8")
+    save_series(out / "series.npz", series, {"scenario": sc.to_dict(), "metrics": metrics})
+    plots.save(plots.overview(series, title or f"{sc.run.name} — {sc.control.mode}"), out / "overview.png")
+    return metrics

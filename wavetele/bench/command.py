@@ -1,0 +1,309 @@
+"""``wavetele bench``: the performance claims, measured side by side in one run.
+
+Prints a table per section and writes everything to JSON. Medians of repeated blocks;
+this machine is shared and noisy, so compare ratios within one run, not across runs.
+
+Sections: ``id`` (delay-identification cost per tick: recursive O(L) update vs a full
+re-correlation vs FFT), ``sim`` (simulator speed as a multiple of real time), ``loops``
+(master and slave loop lateness at 1 kHz with netem and the recorder running, and the same
+without the recorder), ``latency`` (one-way latency through the stack vs raw Zenoh),
+``netem`` (release lateness and model cost), ``writer`` (the recorder's MCAP writer vs
+mcap's), ``recorder`` (throughput limit, CPU per message), ``replay`` (timing error).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from wavetele.analysis.runfiles import json_safe
+from wavetele.common.identification import IdentificationConfig
+from wavetele.common.identification.correlation import CorrelationEstimator
+from wavetele.common.identification.gcc_phat import cross_correlation_fft
+from wavetele.common.scenario import load_scenario
+from wavetele.sim.lockstep import simulate
+
+__all__ = ["bench_identification", "bench_simulator", "register"]
+
+
+def _median_per_call(fn: Callable[[], None], calls: int, repeats: int) -> float:
+    """Median over ``repeats`` blocks of the mean time per call, in µs."""
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        out.append((time.perf_counter() - t0) / calls * 1e6)
+    return statistics.median(out)
+
+
+def bench_identification(lags: tuple[int, ...] = (1000, 4000, 8000), window: int = 2000) -> list[dict]:
+    """Per-tick cost at 1 kHz, decimation 1: the recursive update, a naive full re-correlation, FFT."""
+    rows = [_identification_row(n_lags, window) for n_lags in lags]
+    for r in rows:
+        r["naive_over_recursive"] = r["naive_full_recorrelation_us_per_tick"] / r["recursive_us_per_tick"]
+        r["fft_over_recursive"] = r["fft_recorrelation_us_per_tick"] / r["recursive_us_per_tick"]
+    return rows
+
+
+def _identification_row(n_lags: int, window: int) -> dict:
+    cfg = IdentificationConfig(
+        window_s=window / 1000, lag_min_s=0.0, lag_max_s=(n_lags - 1) / 1000, decimation=1, update_every=10**9
+    )
+    est = CorrelationEstimator(cfg, 0.001)
+    delay = n_lags // 2
+    x = np.random.default_rng(0).normal(size=200_000)
+    state = {"j": 0}
+
+    def tick() -> None:
+        j = state["j"]
+        if j >= delay:
+            est.on_packet(j - delay, x[j - delay], 0.0)
+        est.on_tick(j, x[j - delay] if j >= delay else 0.0)
+        state["j"] = j + 1
+
+    for _ in range(n_lags + window + 100):  # fill the rings first
+        tick()
+    recursive = _median_per_call(tick, 2000, 7)
+    pick = _median_per_call(est.normalised, 50, 5)
+    j = state["j"]
+    x1, x2 = x[j - window - n_lags : j], x[j - window : j]
+    naive = _median_per_call(lambda: np.lib.stride_tricks.sliding_window_view(x1, window)[:n_lags] @ x2, 3, 5)
+    fft = _median_per_call(lambda: cross_correlation_fft(x1, x2, n_lags), 20, 5)
+    return {
+        "lags": n_lags,
+        "window": window,
+        "recursive_us_per_tick": recursive,
+        "peak_pick_us": pick,
+        "peak_pick_every_10_ticks_us_per_tick": pick / 10,
+        "naive_full_recorrelation_us_per_tick": naive,
+        "fft_recorrelation_us_per_tick": fft,
+    }
+
+
+def bench_simulator(scenarios: tuple[str, ...] = ("paper-fig9", "paper-fig4"), repeats: int = 3) -> list[dict]:
+    """60 s, 1 kHz, 1-DOF runs: wall time and speed as a multiple of real time (median of repeats)."""
+    rows = []
+    for name in scenarios:
+        sc = load_scenario(name)
+        sc = replace(sc, run=replace(sc.run, duration_s=60.0))
+        walls = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            simulate(sc)
+            walls.append(time.perf_counter() - t0)
+        wall = statistics.median(walls)
+        rows.append(
+            {
+                "scenario": name,
+                "mode": sc.control.mode,
+                "sim_s": 60.0,
+                "wall_s": wall,
+                "x_realtime": 60.0 / wall,
+                "us_per_tick": wall / 60_000 * 1e6,
+            }
+        )
+    return rows
+
+
+def _cell(value: object, fmt: str) -> str:
+    return format(value, fmt) if isinstance(value, int | float) and not isinstance(value, bool) else str(value)
+
+
+def _table(title: str, columns: list[tuple[str, str, str]], rows: list[dict]) -> str:
+    head = " | ".join(h for _, h, _ in columns)
+    lines = [f"\n{title}", head, "-" * len(head)]
+    for r in rows:
+        lines.append(" | ".join(_cell(r.get(k), f) for k, _, f in columns))
+    return "\n".join(lines)
+
+
+SECTIONS = ("id", "sim", "loops", "latency", "netem", "writer", "recorder", "replay")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="measure the performance claims; print tables and write JSON", description=__doc__)
+    p.add_argument("--only", nargs="+", choices=SECTIONS, help="run only these sections")
+    p.add_argument("--skip", nargs="+", choices=SECTIONS, default=[], help="skip these sections")
+    p.add_argument("--seconds", type=float, default=20.0, help="length of each real-time measurement (default 20)")
+    p.add_argument("-o", "--out", type=Path, default=Path("out/bench.json"), help="JSON file to write")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    chosen = [s for s in (args.only or SECTIONS) if s not in args.skip]
+    results: dict = {
+        "machine": {"python": sys.version.split()[0], "platform": platform.platform(), "cpus": _cpus()},
+        "date": time.strftime("%Y-%m-%d %H:%M"),
+    }
+    for section in chosen:
+        print(f"[bench] {section} …", file=sys.stderr, flush=True)
+        out = _RUNNERS[section](args)
+        for name, rows in (out if isinstance(out, dict) else {section: out}).items():
+            results[name] = rows
+            print(_table(*_LAYOUT[name], rows) if name in _LAYOUT else json.dumps(json_safe(rows), indent=1))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(json_safe(results), indent=1) + "\n", encoding="utf-8")
+    print(f"\nwrote {args.out}")
+    return 0
+
+
+def _cpus() -> int:
+    import os
+
+    return os.cpu_count() or 1
+
+
+def _writer(args: argparse.Namespace) -> list[dict]:
+    from wavetele.bench.recording import writer_cost
+
+    return writer_cost()
+
+
+def _recorder(args: argparse.Namespace) -> list[dict]:
+    from wavetele.bench.recording import recorder_throughput
+
+    return recorder_throughput(seconds=3.0)["rows"]
+
+
+def _replay(args: argparse.Namespace) -> list[dict]:
+    from wavetele.bench.recording import replay_timing
+
+    return [replay_timing(seconds=min(args.seconds, 10.0))]
+
+
+def _loops(args: argparse.Namespace) -> dict[str, list[dict]]:
+    """Two tables from the same runs: the loops, and netem's release lateness beside them."""
+    from wavetele.bench.stack import loop_lateness
+
+    loops, release = loop_lateness(args.seconds)
+    return {"loops": loops, "netem-in-stack": release}
+
+
+def _netem(args: argparse.Namespace) -> list[dict]:
+    from wavetele.bench.netem import release_lateness
+
+    r = release_lateness(seconds=min(args.seconds, 10.0))
+    return [{"direction": d, "released": r[d]["released"], "p50_us": r[d]["lateness_us"]["p50"], "p99_us": r[d]["lateness_us"]["p99"],
+             "max_us": r[d]["lateness_us"]["max"], "model_us_p50": r[d]["model_us_in_proxy"].get("p50"),
+             "model_admit_us_offline": r["model_admit_us_offline"]} for d in ("forward", "backward")]  # fmt: skip
+
+
+def _latency(args: argparse.Namespace) -> list[dict]:
+    from wavetele.bench.stack import one_way_latency
+
+    return one_way_latency(min(args.seconds, 10.0))
+
+
+_RUNNERS: dict[str, Callable[[argparse.Namespace], list[dict] | dict[str, list[dict]]]] = {
+    "id": lambda a: bench_identification(),
+    "sim": lambda a: bench_simulator(),
+    "loops": _loops,
+    "latency": _latency,
+    "netem": _netem,
+    "writer": _writer,
+    "recorder": _recorder,
+    "replay": _replay,
+}
+_RELEASE = [("direction", "direction", "s"), ("n", "packets", "d"), ("p50_us", "p50", ".0f"), ("p99_us", "p99", ".0f"),
+            ("max_us", "max", ".0f")]  # fmt: skip
+_LAYOUT = {
+    "netem-in-stack": (
+        "netem release lateness (actual − due, µs) with master, slave and recorder running",
+        [_RELEASE[0], ("part", "part", "s"), *_RELEASE[1:]],
+    ),
+    "netem": (
+        "netem alone, 1 kHz per direction: release lateness (µs) and model cost per packet (µs)",
+        [
+            *_RELEASE[:1],
+            ("released", "packets", "d"),
+            *_RELEASE[2:],
+            ("model_us_p50", "model p50", ".1f"),
+            ("model_admit_us_offline", "admit offline", ".1f"),
+        ],
+    ),
+    "id": (
+        "Delay identification, cost per tick at 1 kHz (µs, median)",
+        [
+            ("lags", "lags", "d"),
+            ("recursive_us_per_tick", "recursive O(L)", ".1f"),
+            ("peak_pick_every_10_ticks_us_per_tick", "+peak pick/10", ".1f"),
+            ("fft_recorrelation_us_per_tick", "FFT re-corr.", ".1f"),
+            ("naive_full_recorrelation_us_per_tick", "naive re-corr.", ".0f"),
+            ("fft_over_recursive", "FFT/rec.", ".1f"),
+            ("naive_over_recursive", "naive/rec.", ".0f"),
+        ],
+    ),
+    "writer": (
+        "Recorder writer thread, in-process, 1 kHz-like mix: µs per message (median of 3, alternating)",
+        [("step", "step", "s"), ("us_per_msg", "µs/msg", ".2f"), ("over_chunked_writer", "× ChunkedWriter", ".1f")],
+    ),
+    "recorder": (
+        "Recorder throughput: offered wave packets per second, one publisher process",
+        [
+            ("offered_msgs_per_s", "offered/s", ".0f"),
+            ("published_msgs_per_s", "published/s", ".0f"),
+            ("written_wave", "written", "d"),
+            ("dropped_queue_full", "queue drops", "d"),
+            ("queue_high_water", "queue high water", "d"),
+            ("cpu_us_per_msg", "CPU µs/msg", ".1f"),
+            ("complete", "complete", "s"),
+        ],
+    ),
+    "replay": (
+        "Replay timing error (actual − intended publish time, µs)",
+        [
+            ("rate", "rate", ".1f"),
+            ("messages", "messages", "d"),
+            ("achieved_msgs_per_s", "achieved/s", ".0f"),
+            ("error_us_p50", "p50", ".0f"),
+            ("error_us_p99", "p99", ".0f"),
+            ("error_us_max", "max", ".0f"),
+        ],
+    ),
+    "sim": (
+        "Lockstep simulator, 60 s at 1 kHz, 1 DOF",
+        [
+            ("scenario", "scenario", "s"),
+            ("mode", "mode", "s"),
+            ("wall_s", "wall [s]", ".2f"),
+            ("x_realtime", "× real time", ".1f"),
+            ("us_per_tick", "µs/tick", ".1f"),
+        ],
+    ),
+    "loops": (
+        "Loop timing at 1 kHz, 4 processes on 2 cores (µs; late = later than one period)",
+        [
+            ("case", "case", "s"),
+            ("role", "role", "s"),
+            ("lateness_us_p50", "p50", ".1f"),
+            ("lateness_us_p99", "p99", ".0f"),
+            ("lateness_us_max", "max", ".0f"),
+            ("missed_share", "late > period", ".3%"),
+            ("body_us_p50", "body p50", ".0f"),
+            ("body_us_p99", "body p99", ".0f"),
+            ("scheduling", "scheduling", "s"),
+        ],
+    ),
+    "latency": (
+        "One-way latency master → slave (µs)",
+        [
+            ("path", "path", "s"),
+            ("n", "n", "d"),
+            ("p50_us", "p50", ".0f"),
+            ("p99_us", "p99", ".0f"),
+            ("max_us", "max", ".0f"),
+            ("ratio_p50", "stack/raw p50", ".2f"),
+            ("ratio_p99", "stack/raw p99", ".2f"),
+        ],
+    ),
+}

@@ -1,0 +1,147 @@
+"""The Zenoh connection every wavetele process shares: flags, configuration, QoS, sessions.
+
+Defaults make localhost work with no flags and nothing leave the machine: peer mode,
+multicast scouting off, each process listening on an ephemeral 127.0.0.1 port (so gossip
+can link every pair directly — peers do not relay for each other) and connecting to the
+rendezvous endpoint ``tcp/127.0.0.1:7447``, on which the slave listens by default.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import zenoh
+
+from wavetele.common.config import ConfigError
+from wavetele.common.keys import valid_session
+
+__all__ = [
+    "RENDEZVOUS",
+    "add_zenoh_args",
+    "declare_data_publisher",
+    "declare_wave_publisher",
+    "open_session",
+    "zenoh_argv",
+    "zenoh_config",
+]
+
+RENDEZVOUS = "tcp/127.0.0.1:7447"
+EPHEMERAL = "tcp/127.0.0.1:0"
+# A deeper transmit queue than Zenoh's default (2 batches per priority): measured here,
+# DROP with the default lost 3–5 % of 1 kHz packets when both cores were busy, 16 lost none.
+TX_QUEUE = 16
+
+
+def add_zenoh_args(p: argparse.ArgumentParser, *, listens_on_rendezvous: bool = False) -> None:
+    """The connection flags shared by master, slave, netem, record, replay and router."""
+    g = p.add_argument_group("zenoh")
+    g.add_argument("--session", default="default", help="session name: keys live under wavetele/<session>/ (default: default)")
+    g.add_argument("--zenoh-mode", choices=("peer", "client", "router"), default=None, help="zenoh mode (default: peer)")
+    default_listen = f"{RENDEZVOUS} and {EPHEMERAL}" if listens_on_rendezvous else EPHEMERAL
+    g.add_argument(
+        "--listen", action="append", metavar="ENDPOINT", help=f"endpoint to listen on, repeatable (default: {default_listen})"
+    )
+    g.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"endpoint to connect to, repeatable (default: {'none' if listens_on_rendezvous else RENDEZVOUS})",
+    )
+    g.add_argument(
+        "--zenoh-config", type=Path, metavar="FILE", help="a Zenoh JSON5 configuration file (e.g. for a router or TLS)"
+    )
+    g.add_argument("--multicast-scouting", action="store_true", help="enable multicast scouting (off by default)")
+    g.add_argument(
+        "--cfg", action="append", default=[], metavar="KEY:VALUE", help="set a Zenoh config key to a JSON5 value, repeatable"
+    )
+    p.set_defaults(_listens_on_rendezvous=listens_on_rendezvous)
+
+
+def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
+    """The Zenoh configuration for these flags; a config file is the base, flags override it."""
+    valid = _session_name(args.session)
+    args.session = valid
+    if args.zenoh_config:
+        try:
+            conf = zenoh.Config.from_file(str(args.zenoh_config))
+        except Exception as exc:  # zenoh raises ZError for missing and malformed files alike
+            raise ConfigError(str(args.zenoh_config), "", f"not a usable Zenoh configuration: {exc}") from None
+    else:
+        conf = zenoh.Config()
+    if args.zenoh_mode or not args.zenoh_config:
+        conf.insert_json5("mode", json.dumps(args.zenoh_mode or "peer"))
+    if not args.zenoh_config:
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(args.multicast_scouting)))
+        for prio in ("real_time", "interactive_high", "data"):
+            conf.insert_json5(f"transport/link/tx/queue/size/{prio}", str(TX_QUEUE))
+    elif args.multicast_scouting:
+        conf.insert_json5("scouting/multicast/enabled", "true")
+    listen = args.listen
+    if listen is None and not args.zenoh_config:
+        listen = [RENDEZVOUS, EPHEMERAL] if args._listens_on_rendezvous else [EPHEMERAL]
+    if listen is not None:
+        conf.insert_json5("listen/endpoints", json.dumps(listen))
+    connect = args.connect
+    if connect is None and not args.zenoh_config:
+        connect = [] if args._listens_on_rendezvous else [RENDEZVOUS]
+    if connect is not None:
+        conf.insert_json5("connect/endpoints", json.dumps(connect))
+    for item in args.cfg:
+        key, sep, value = item.partition(":")
+        if not sep:
+            raise ConfigError("--cfg", item, "expected KEY:VALUE with a JSON5 value, e.g. transport/link/tx/lease:1000")
+        try:
+            conf.insert_json5(key, value)
+        except Exception as exc:
+            raise ConfigError("--cfg", key, f"rejected by Zenoh: {exc}") from None
+    return conf
+
+
+def _session_name(name: str) -> str:
+    try:
+        return valid_session(name)
+    except ValueError as exc:
+        raise ConfigError("--session", name, str(exc)) from None
+
+
+@contextlib.contextmanager
+def open_session(conf: zenoh.Config) -> Iterator[zenoh.Session]:
+    """A session that is closed on every exit path (an open one keeps the interpreter alive)."""
+    session = zenoh.open(conf)
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+def declare_wave_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """Control traffic: real-time priority, and DROP so a congested link never blocks the loop.
+
+    ``express`` stays off: measured here it gave no latency gain at 1 kHz (see the benchmark).
+    """
+    return session.declare_publisher(
+        key, priority=zenoh.Priority.REAL_TIME, congestion_control=zenoh.CongestionControl.DROP, express=False
+    )
+
+
+def declare_data_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """Telemetry and truth: ordinary data priority, never blocking the publisher."""
+    return session.declare_publisher(key, priority=zenoh.Priority.DATA, congestion_control=zenoh.CongestionControl.DROP)
+
+
+def zenoh_argv(
+    *, session: str, listen: list[str] | None = None, connect: list[str] | None = None, mode: str | None = None
+) -> list[str]:
+    """The same flags as a command line, for starting child processes."""
+    argv = ["--session", session]
+    if mode:
+        argv += ["--zenoh-mode", mode]
+    for e in listen or []:
+        argv += ["--listen", e]
+    for e in connect or []:
+        argv += ["--connect", e]
+    return argv

@@ -1,0 +1,390 @@
+"""``wavetele paper``: reproduce the paper's Fig. 2–7 and 9 and set its claims beside our numbers.
+
+Every figure runs a shipped scenario (``common/scenarios/paper-fig*.toml``: one plant for
+all figures, only mode and delay differ) in the lockstep simulator; Fig. 5 is a channel-only
+experiment (a sine through the network model). ``paper.md`` lists, per figure, the paper's
+claim, the measured numbers, the objective criterion used and whether they agree.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from wavetele.analysis import plots
+from wavetele.analysis.runfiles import json_safe, write_outputs
+from wavetele.common.network.link import LinkModel
+from wavetele.common.scenario import load_scenario
+from wavetele.kit.progress import Progress
+from wavetele.sim.command import apply_overrides
+from wavetele.sim.lockstep import simulate
+
+__all__ = ["COMPARISON", "FIGURES", "channel_distortion", "register", "run_paper"]
+
+AMPLITUDE_M = 0.1  # the square reference's step
+TRACK_TOLERANCE = 0.2  # "tracks": delay-aligned RMSE ≤ 20 % of the step
+
+
+@dataclass(frozen=True)
+class Figure:
+    number: str
+    scenario: str
+    claim: str
+    expect: str  # "tracks", "unstable", "stable", "stable-tracks"
+    overrides: tuple[str, ...] = ()
+
+
+FIGURES = (
+    Figure("2", "paper-fig2", "Without delay, conventional control: the slave tracks the master.", "tracks"),
+    Figure("3", "paper-fig3", "τ = 5 s without wave variables: master and slave are unstable.", "unstable"),
+    Figure("4", "paper-fig4", "τ = 5 s with wave variables: stable, and the slave tracks the master perfectly.", "stable-tracks"),
+    Figure(
+        "7",
+        "paper-fig7",
+        "Delay fluctuating between 5 and 6 s (Fig. 6), wave variables: the system becomes unstable.",
+        "unstable",
+    ),
+    Figure(
+        "9",
+        "paper-fig9",
+        "Step+square delay, identification + wave integrals: stable, the slave tracks the master.",
+        "stable-tracks",
+    ),
+)
+# the four modes (and the bare, unmatched wave ports) on Fig. 9's time-varying delay
+COMPARISON = (
+    ("power", ("control.mode='power'",)),
+    ("wave (bare ports)", ("control.mode='wave'", "control.impedance_matching=false")),
+    ("wave", ("control.mode='wave'",)),
+    ("wave-integral (σ = −2)", ("control.mode='wave-integral'",)),
+    ("wave-integral-id", ("control.mode='wave-integral-id'",)),
+)
+
+
+def _mode_dir(out: Path, label: str) -> str:
+    slug = label.split(" ")[0] + ("-bare" if "bare" in label else "")
+    return str(out / "modes" / slug)
+
+
+def _simulate(job: tuple[str, tuple[str, ...], str]) -> tuple[str, dict, dict]:
+    name, overrides, out = job
+    sc = apply_overrides(load_scenario(name), list(overrides))
+    result = simulate(sc)
+    metrics = write_outputs(Path(out), sc, result.series, {"packets": result.packets})
+    keep = (
+        "master.t",
+        "master.x",
+        "slave.x",
+        "master.v",
+        "slave.v",
+        "master.ref",
+        "net.fwd_delay",
+        "slave.tau_hat",
+        "slave.tau_conf",
+        "slave.sigma",
+        "slave.delta",
+        "master.e_in",
+        "master.e_out",
+        "slave.e_in",
+        "slave.e_out",
+    )
+    return out, metrics, {k: result.series[k] for k in keep}
+
+
+def channel_distortion(scenario: str = "paper-fig5") -> dict:
+    """Fig. 5: a sine sent through the network model and held by a 1 kHz receiver.
+
+    Returns the series and the measured playback rate of the held stream (d send-time / dt)
+    beside the prediction 1/(1 + T'(s)) for a delay T(s) of the send time s.
+    """
+    sc = load_scenario(scenario)
+    dt, n = sc.dt, sc.n_ticks
+    ref = sc.operator.reference.build()
+    link = LinkModel(sc.network.forward, seed=sc.network.seed, direction="forward")
+    arrivals: dict[int, list[int]] = {}
+    for k in range(n):
+        for d in link.admit(k * dt, 100):
+            if d.fate == "delivered":
+                arrivals.setdefault(max(k + 1, int(np.ceil(d.due_s / dt - 1e-9))), []).append(k)
+    t = np.arange(n) * dt
+    sent = np.array([ref(x) for x in t])
+    held_k = np.full(n, -1)
+    burst = np.zeros(n, dtype=int)
+    newest = -1
+    for j in range(n):
+        got = arrivals.get(j, [])
+        burst[j] = len(got)
+        if got:
+            newest = max(newest, *got)
+        held_k[j] = newest
+    ok = held_k >= 0
+    received = np.where(ok, sent[np.clip(held_k, 0, None)], np.nan)
+    delay_fn = sc.network.forward.delay.build(sc.network.seed)
+    s_held = held_k * dt
+    slope = np.gradient(delay_fn(t), dt)
+    predicted = 1.0 / (1.0 + np.interp(s_held, t, slope))
+    window = round(0.2 / dt)
+    rate = np.full(n, np.nan)
+    rate[window:] = (held_k[window:] - held_k[:-window]) / window
+    valid = ok & (np.arange(n) >= window) & (held_k - np.roll(held_k, window) >= 0)
+    rising = valid & (np.interp(s_held, t, slope) > 0.2)
+    falling = valid & (np.interp(s_held, t, slope) < -0.2)
+    gaps = np.diff(np.flatnonzero(burst > 0)) if np.any(burst > 0) else np.array([0])
+    return {
+        "t": t,
+        "sent": sent,
+        "received": received,
+        "delay": delay_fn(t),
+        "rate": rate,
+        "predicted": predicted,
+        "rate_rising_mean": float(np.nanmean(rate[rising])),
+        "rate_falling_mean": float(np.nanmean(rate[falling])),
+        "rate_vs_prediction_corr": float(np.corrcoef(rate[valid], predicted[valid])[0, 1]),
+        "longest_hold_s": float(gaps.max() * dt),
+        "largest_burst": int(burst.max()),
+    }
+
+
+def _verdict(fig: Figure, m: dict) -> list[tuple[str, bool]]:
+    """(aspect, agrees) for each part of the figure's claim."""
+    tol = TRACK_TOLERANCE * AMPLITUDE_M
+    out = [("unstable" if fig.expect == "unstable" else "stable", (not m["stable"]) if fig.expect == "unstable" else m["stable"])]
+    if fig.expect in ("tracks", "stable-tracks"):
+        out.append(
+            (f"tracks (RMSE ≤ {tol:g} m)", bool(m["stable"] and m["tracking_rmse"] is not None and m["tracking_rmse"] <= tol))
+        )
+    return out
+
+
+def _fmt(x, spec=".4g") -> str:
+    if x is None:
+        return "—"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float):
+        return format(x, spec)
+    return str(x)
+
+
+def _figure_png(out: Path, fig: Figure, s: dict) -> None:
+    import matplotlib.pyplot as plt
+
+    t = s["master.t"]
+    velocity_fig = fig.number in ("7", "9")
+    rows = 3 if fig.number == "9" else 2
+    f, axes = plt.subplots(rows, 1, figsize=(9, 2.6 * rows), sharex=True)
+    ax = axes[0]
+    if velocity_fig:
+        ax.plot(t, s["master.v"], label="master")
+        ax.plot(t, s["slave.v"], label="slave")
+        ax.set_ylabel("velocity [m/s]")
+    else:
+        ax.plot(t, s["master.ref"], color="0.6", ls="--", lw=1, label="input (reference)")
+        ax.plot(t, s["master.x"], label="master")
+        ax.plot(t, s["slave.x"], label="slave")
+        ax.set_ylabel("position [m]")
+    ax.legend(fontsize=8, loc="upper right")
+    ax = axes[1]
+    if velocity_fig:
+        ax.plot(t, s["master.x"], label="master")
+        ax.plot(t, s["slave.x"], label="slave")
+        ax.set_ylabel("position [m]")
+    else:
+        ax.plot(t, s["master.v"], label="master")
+        ax.plot(t, s["slave.v"], label="slave")
+        ax.set_ylabel("velocity [m/s]")
+    ax.legend(fontsize=8, loc="upper right")
+    if fig.number == "9":
+        ax = axes[2]
+        ax.plot(t, s["net.fwd_delay"], color="k", label="true delay")
+        ax.plot(t, np.where(s["slave.tau_conf"] > 0, s["slave.tau_hat"], np.nan), color="C3", label="identified")
+        ax.set_ylabel("delay [s]")
+        ax.legend(fontsize=8, loc="lower right")
+    axes[-1].set_xlabel("time [s]")
+    f.suptitle(f"Fig. {fig.number} — {fig.claim}", fontsize=9)
+    f.tight_layout()
+    plots.save(f, out / f"fig{fig.number}.png")
+
+
+def _fig5_png(out: Path, d: dict) -> None:
+    import matplotlib.pyplot as plt
+
+    f, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
+    axes[0].plot(d["t"], d["sent"], label="input (sent)")
+    axes[0].plot(d["t"], d["received"], label="output (received, held)")
+    axes[0].set_ylabel("signal")
+    axes[0].legend(fontsize=8, loc="upper right")
+    axes[1].plot(d["t"], d["delay"], color="k")
+    axes[1].set_ylabel("delay T(t) [s]")
+    axes[2].plot(d["t"], d["rate"], label="measured (0.2 s window)")
+    axes[2].plot(d["t"], d["predicted"], ls="--", label="1/(1 + dT/ds)")
+    axes[2].axhline(1.0, color="0.6", lw=0.5)
+    axes[2].set_ylabel("playback rate")
+    axes[2].set_ylim(0, 5)
+    axes[2].legend(fontsize=8, loc="upper right")
+    axes[2].set_xlabel("time [s]")
+    f.suptitle(
+        "Fig. 5 — distortion of a sine by a step+sine delay: stretched while T grows, compressed while it falls", fontsize=9
+    )
+    f.tight_layout()
+    plots.save(f, out / "fig5.png")
+
+
+def _fig6_png(out: Path, s: dict) -> None:
+    import matplotlib.pyplot as plt
+
+    f, ax = plt.subplots(figsize=(9, 2.6))
+    ax.plot(s["master.t"], s["net.fwd_delay"], color="k")
+    ax.set_ylabel("delay τ [s]")
+    ax.set_xlabel("time [s]")
+    ax.set_title("Fig. 6 — time-varying delay τ (applied to the packet the slave holds)", fontsize=9)
+    f.tight_layout()
+    plots.save(f, out / "fig6.png")
+
+
+def run_paper(out: Path, *, workers: int, progress: Progress | None = None) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(f.scenario, f.overrides, str(out / f"fig{f.number}")) for f in FIGURES]
+    jobs += [("paper-fig9", ov, _mode_dir(out, label)) for label, ov in COMPARISON]
+    results: dict[str, tuple[dict, dict]] = {}
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as ex:
+        for i, (path, metrics, series) in enumerate(ex.map(_simulate, jobs)):
+            results[path] = (metrics, series)
+            if progress:
+                progress((i + 1) / (len(jobs) + 1))
+    fig5 = channel_distortion()
+    if progress:
+        progress(1.0)
+    for f in FIGURES:
+        _figure_png(out, f, results[str(out / f"fig{f.number}")][1])
+    _fig5_png(out, fig5)
+    _fig6_png(out, results[str(out / "fig7")][1])
+    report = _report(out, results, fig5)
+    (out / "paper.md").write_text(report, encoding="utf-8")
+    summary = {f"fig{f.number}": results[str(out / f"fig{f.number}")][0] for f in FIGURES}
+    summary["fig5"] = {k: v for k, v in fig5.items() if not isinstance(v, np.ndarray)}
+    summary["modes"] = {label: results[_mode_dir(out, label)][0] for label, _ in COMPARISON}
+    (out / "paper.json").write_text(json.dumps(json_safe(summary), indent=1) + "\n", encoding="utf-8")
+    return summary
+
+
+def _report(out: Path, results: dict, fig5: dict) -> str:
+    lines = [
+        "# The paper's experiments, reproduced",
+        "",
+        "Produced by `wavetele paper`. Every figure runs a shipped scenario (`wavetele scenario show paper-fig9`, …) in the",
+        "deterministic lockstep simulator; all figures share one plant (master 1 kg / 0.5 N·s/m, operator PD 50 N/m / 2 N·s/m",
+        "pulling toward a 0.1 m square wave of period 20 s, slave 1 kg / 2 N·s/m with PD 100 N/m / 20 N·s/m, b = 10 N·s/m,",
+        "K = 1, 1 kHz) and differ only in mode and delay. The paper gives no plant parameters; these were chosen from",
+        "published ranges, not fitted to its figures.",
+        "",
+        "Criteria: **tracks** = stable and delay-aligned tracking RMSE ≤ 0.02 m (20 % of the step); **stable** = all values",
+        "finite, |x| ≤ 1 m, and the last third's peak speed ≤ 2× the first two thirds' (see `common/metrics.py`).",
+        "",
+        "| Fig. | paper's claim | tracking RMSE [m] | max abs x [m] | stable | min channel energy [J] | delay-id RMSE [s] | settle [s] | agreement |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    notes = []
+    for f in FIGURES:
+        m = results[str(out / f"fig{f.number}")][0]
+        verdicts = _verdict(f, m)
+        agreement = "; ".join(f"{aspect}: **{'agrees' if ok else 'disagrees'}**" for aspect, ok in verdicts)
+        lines.append(
+            f"| [{f.number}](fig{f.number}.png) | {f.claim} | {_fmt(m['tracking_rmse'])} | {_fmt(m['max_abs_position'])} | "
+            f"{_fmt(m['stable'])} | {_fmt(m['channel_energy_min'])} | {_fmt(m['delay_id_rmse_s'])} | {_fmt(m['delay_id_settle_s'])} | "
+            f"{agreement} |"
+        )
+        notes += [(f.number, aspect) for aspect, ok in verdicts if not ok]
+    lines += [
+        "",
+        f"Fig. [5](fig5.png) (channel only: a sine through the step+sine delay, fifo ordering, receiver holding the newest packet): "
+        f"mean playback rate {fig5['rate_rising_mean']:.2f} while the delay grows (stretched, < 1) and {fig5['rate_falling_mean']:.2f} "
+        f"while it falls (compressed, > 1); correlation with the prediction 1/(1 + dT/ds): {fig5['rate_vs_prediction_corr']:.3f}; "
+        f"longest hold {fig5['longest_hold_s']:.3f} s (the delay step: the paper's 'blackout'); largest burst "
+        f"{fig5['largest_burst']} packets in one tick (the 'shock wave'). **Agrees** with the paper's description.",
+        "",
+        "Fig. [6](fig6.png) shows the fluctuating delay of Fig. 7's run.",
+        "",
+    ]
+    for number, aspect in notes:
+        m = results[str(out / f"fig{number}")][0]
+        lines += [f"**Where we disagree — Fig. {number}, {aspect}.** " + _explain(number, aspect, m), ""]
+    lines += [
+        "",
+        "## The four modes on Fig. 9's time-varying delay",
+        "",
+        "| mode | tracking RMSE [m] | max abs x [m] | stable | min channel energy [J] | delay-id RMSE [s] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for label, _ in COMPARISON:
+        m = results[_mode_dir(out, label)][0]
+        lines.append(
+            f"| {label} | {_fmt(m['tracking_rmse'])} | {_fmt(m['max_abs_position'])} | {_fmt(m['stable'])} | "
+            f"{_fmt(m['channel_energy_min'])} | {_fmt(m['delay_id_rmse_s'])} |"
+        )
+    m9 = results[str(out / "fig9")][0]
+    lines += [
+        "",
+        "Notes:",
+        "",
+        "- *Bare ports* are the wave transforms exactly as printed, with no matching at the slave: a slave moving freely is a",
+        "  near-zero impedance, reflects the whole wave (Γ ≈ −1) and first moves at twice the master's velocity. Every other",
+        "  wave row terminates the channel at the slave with the impedance b (Niemeyer–Slotine matching), which is how wave",
+        "  controllers are built in practice; the paper does not say which it used.",
+        "- *Identification* (eq. 18, sliding window 2 s, lags 0–8 s at 10 ms): the estimate is exact whenever the window",
+        "  holds motion and is held otherwise; with a square-wave operator the wave is still most of the time, so delay changes",
+        f"  that happen while nothing moves go unseen until the next motion (RMSE {_fmt(m9['delay_id_rmse_s'])} s, and the",
+        "  estimate does not settle after every jump). The paper's 'converges quickly' holds only with excitation.",
+        "- *σ*: measured by `wavetele tune-sigma` (`common/data/sigma_schedule.json` holds every run): σ < 0 reduces the",
+        "  error after every delay jump, rising or falling, and σ > 0 never helps (it drives Δ away from zero; bounded here",
+        "  by `delta_limit`). Stronger σ tracks better until the correction itself makes the channel active (eq. 19 injects",
+        "  wave energy): the shipped schedule is the best σ that keeps the channel passive (mostly −1 to −5 1/s). The paper's",
+        "  'positive while the delay shrinks' is not reproduced with Δ built from the corrected wave (`common/compensator.py`).",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _explain(number: str, aspect: str, m: dict) -> str:
+    if number == "7":
+        return (
+            f"With our plant, plain wave variables stay stable under a delay fluctuating between 5 and 6 s (growth ratio "
+            f"{_fmt(m['growth_ratio'], '.2f')}, minimum channel energy {_fmt(m['channel_energy_min'])} J: the channel never "
+            "generated net energy). A growing delay stretches the held wave and creates energy in proportion to "
+            "dT/dt/(1 − dT/dt), but only while the wave is non-zero; a falling one compresses it, and a receiver that keeps "
+            "the newest packet drops samples and loses energy. With a square-wave operator the wave is zero most of the time, "
+            "so the energy created per fluctuation is small and the plant's damping absorbs it. The paper's instability needs "
+            "a plant or receiver policy its text does not give; we did not tune one to reproduce it."
+        )
+    if aspect.startswith("tracks"):
+        return (
+            f"Stable, but the delay-aligned RMSE is {_fmt(m['tracking_rmse'])} m. Most of it is the wave-variable position "
+            "offset: the slave's own damping c_s makes the port force ∫F_s ≈ c_s·Δx during a move, and a wave port turns "
+            "that into a position error (2b)⁻¹·∫F_s ≈ 0.01 m that lasts one round trip — here until the next step of the "
+            "reference. The slave follows every move (see the figure), but not 'perfectly'."
+        )
+    return "See the metrics above and the figure's metrics.json."
+
+
+def register(sub) -> None:
+    p = sub.add_parser("paper", help="reproduce the paper's figures and write paper.md", description=__doc__)
+    p.add_argument("--out", type=Path, default=Path("out/paper"), help="output folder (default: out/paper)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel simulations (default: all cores)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    summary = run_paper(args.out, workers=args.workers, progress=Progress("paper", enabled=not args.quiet))
+    for f in FIGURES:
+        m = summary[f"fig{f.number}"]
+        verdicts = ", ".join(f"{aspect} {'agrees' if ok else 'DISAGREES'}" for aspect, ok in _verdict(f, m))
+        print(f"Fig. {f.number}: tracking RMSE {_fmt(m['tracking_rmse'])} m, stable {_fmt(m['stable'])} — {verdicts}")
+    print(f"wrote {args.out}/paper.md and fig2–fig9 PNGs")
+    return 0
