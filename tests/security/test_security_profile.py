@@ -118,15 +118,16 @@ def test_strangers_cannot_connect_and_members_cannot_disturb(tmp_path):
         ps.start("master", [*WAVETELE, "master", str(sc), *station, "--zenoh-config", str(cfg["master"]),
                             "--summary-json", str(tmp_path / "master.json")], prefix=in_a)  # fmt: skip
 
+        attacker_env = [*in_a, "env", f"PYTHONPATH={Path(__file__).resolve().parents[1]}"]  # it imports faults.*
         results = {}
         for name, path in strangers.items():
             out = tmp_path / f"{name}.result.json"
-            ps.start(name, [sys.executable, "-m", "security.attacker", "connect", str(path), "--out", str(out)], prefix=in_a)
+            ps.start(name, [sys.executable, "-m", "security.attacker", "connect", str(path), "--out", str(out)], prefix=attacker_env)
             assert ps.wait(name, 60) == 0, ps.log(name)
             results[name] = json.loads(out.read_text())
         out = tmp_path / "inject.result.json"
         ps.start("attack", [sys.executable, "-m", "security.attacker", "inject", str(cfg["observer"]), "--peer",
-                            str(certs / "netem.json5"), "--session", session, "--out", str(out)], prefix=in_a)  # fmt: skip
+                            str(certs / "netem.json5"), "--session", session, "--out", str(out)], prefix=attacker_env)  # fmt: skip
         assert ps.wait("attack", 150) == 0, ps.log("attack")
         attack = json.loads(out.read_text())
         for role in ("master", "slave", "netem", "router"):
