@@ -66,6 +66,11 @@ class Histogram:
         return out
 
     def summary(self, scale: float) -> dict[str, float]:
-        """p50, p99 and max, each multiplied by ``scale`` (e.g. 1e-3 for µs from ns)."""
-        p50, p99 = self.percentiles((50, 99))
-        return {"p50": p50 * scale, "p99": p99 * scale, "max": (self.max if self.count else math.nan) * scale}
+        """p50, p99, p99.9 and max, each multiplied by ``scale`` (e.g. 1e-3 for µs from ns)."""
+        p50, p99, p999 = self.percentiles((50, 99, 99.9))
+        return {
+            "p50": p50 * scale,
+            "p99": p99 * scale,
+            "p999": p999 * scale,
+            "max": (self.max if self.count else math.nan) * scale,
+        }

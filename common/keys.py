@@ -4,8 +4,9 @@
 |---|---|---|
 | ``m2s/sent``, ``s2m/sent`` | master, slave | wave packet (msgpack) as sent |
 | ``m2s/recv``, ``s2m/recv`` | netem (or nobody when direct) | the same bytes after the network |
-| ``state/master``, ``state/slave`` | master, slave | telemetry map, every tick (msgpack) |
-| ``netem/truth`` | netem | one map per packet fate (msgpack) |
+| ``state/master``, ``state/slave`` | master, slave | batch every 10 ms: a telemetry row per tick and the wave packets sent (``batch``) |
+| ``status/master``, ``status/slave`` | master, slave | a small map 20 times a second: the peer's proof of life, the status line |
+| ``netem/truth`` | netem | batch every 10 ms: one row per packet fate (``batch``) |
 | ``netem/control`` | netem (queryable) | get / set the running configuration (JSON) |
 | ``netem/state`` | netem | configuration and counters, once a second (msgpack) |
 | ``clock/master``, ``clock/slave`` | master, slave (queryables) | NTP-style four-timestamp replies |
@@ -19,11 +20,29 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-__all__ = ["ROLES", "SessionKeys", "valid_session"]
+__all__ = ["ROLES", "SessionKeys", "session_of", "suffix_of", "valid_session"]
 
 ROOT = "wavetele"
 ROLES = ("master", "slave", "netem", "record", "replay", "run", "router")
 _SESSION = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
+
+
+def _ours(topic: str) -> list[str] | None:
+    """``[root, session, rest]`` of a ``wavetele/<session>/<rest>`` topic (a leading ``/`` is ignored), else None."""
+    parts = topic.lstrip("/").split("/", 2)
+    return parts if len(parts) == 3 and parts[0] == ROOT else None
+
+
+def suffix_of(topic: str) -> str:
+    """The key below ``wavetele/<session>/`` (the whole topic if it is not one of ours)."""
+    parts = _ours(topic)
+    return topic if parts is None else parts[2]
+
+
+def session_of(topic: str) -> str | None:
+    """The ``<session>`` of a ``wavetele/<session>/…`` topic, None if it is not one of ours."""
+    parts = _ours(topic)
+    return None if parts is None else parts[1]
 
 
 def valid_session(name: str) -> str:
@@ -48,6 +67,11 @@ class SessionKeys:
     def all(self) -> str:
         return f"{self.base}/**"
 
+    @property
+    def recorded(self) -> tuple[str, ...]:
+        """What a recorder subscribes to: batches, meta and netem's reports, not the real-time wave keys or status."""
+        return (f"{self.base}/state/*", f"{self.base}/netem/*", f"{self.base}/meta/*")
+
     def sent(self, direction: str) -> str:
         return f"{self.base}/{direction}/sent"
 
@@ -56,6 +80,9 @@ class SessionKeys:
 
     def state(self, role: str) -> str:
         return f"{self.base}/state/{role}"
+
+    def status(self, role: str) -> str:
+        return f"{self.base}/status/{role}"
 
     def clock(self, role: str) -> str:
         return f"{self.base}/clock/{role}"

@@ -1,42 +1,18 @@
-"""State telemetry: a station's fields as one msgpack map per tick, and back to series.
+"""A station's telemetry row: the loop's own columns first, then the station's fields (``x.0``, ``x.1``… for n DOF).
 
-The map holds every station field by name (``x``, ``tau_hat``…; ``x.0``, ``x.1``… for n DOF)
-plus ``tick`` and ``t_ns`` (the sender's clock) and whatever loop statistics the process
-adds. Decoding tolerates unknown keys so newer senders stay readable.
+The station process appends one row per tick to its batch (``wavetele.common.batch``); the names
+travel in every batch, so a reader needs nothing else to turn a row back into a map.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+__all__ = ["LOOP_FIELDS", "telemetry_names"]
 
-import msgpack
-import numpy as np
-
-__all__ = ["decode_state", "encode_state", "series_from_states"]
-
-
-def encode_state(names: tuple[str, ...], values: tuple, **extra) -> bytes:
-    d = dict(zip(names, values, strict=True))
-    d.update(extra)
-    return msgpack.packb(d, use_bin_type=True)
+# tick number, the loop's wake time (sender's wall clock), how late it woke and how long the previous tick's body took,
+# packets taken this tick, whether the peer counts as present, packets rejected so far, the clock offset in force
+LOOP_FIELDS = ("tick", "t_ns", "late_us", "body_us", "rx_n", "peer_alive", "rejected", "clock_offset_ns")
 
 
-def decode_state(data: bytes) -> dict | None:
-    """The telemetry map, or ``None`` if the bytes are not a msgpack map."""
-    try:
-        d = msgpack.unpackb(data, raw=False, strict_map_key=True, max_array_len=64, max_map_len=256)
-    except Exception:
-        return None
-    return d if isinstance(d, dict) else None
-
-
-def series_from_states(prefix: str, states: Iterable[Mapping]) -> dict[str, np.ndarray]:
-    """Column arrays ``prefix.name`` from a sequence of telemetry maps (numeric fields only)."""
-    rows = list(states)
-    if not rows:
-        return {}
-    names = [k for k, v in rows[0].items() if isinstance(v, int | float) and not isinstance(v, bool)]
-    out = {}
-    for k in names:
-        out[f"{prefix}.{k}"] = np.array([r.get(k, np.nan) for r in rows], dtype=float)
-    return out
+def telemetry_names(station_fields: tuple[str, ...]) -> tuple[str, ...]:
+    """The column names of a row: the loop's, then the station's (already expanded for n DOF)."""
+    return (*LOOP_FIELDS, *station_fields)

@@ -182,6 +182,11 @@ class Netem:
         return out
 
 
+# the fields of a truth record, in the order ``_record`` builds them (a batch carries its rows in this order)
+TRUTH_FIELDS = ("key", "dir", "seq", "n", "copy", "size", "arrival_ns", "planned_delay_s", "due_ns", "release_ns", "lateness_ns",
+                "fate")  # fmt: skip
+
+
 def _record(direction: str, key: str, seq: int, n: int, copy: int, size: int, arrival_ns: int, planned_delay_s: float,
             due_ns: int | None, release_ns: int | None, fate: str) -> dict[str, Any]:  # fmt: skip
     return {

@@ -12,6 +12,7 @@ import argparse
 import gc
 import json
 import os
+import resource
 import socket
 import sys
 import threading
@@ -25,33 +26,41 @@ from typing import Any
 import msgpack
 import zenoh
 from wavetele.common.config import ConfigError, load_toml
-from wavetele.common.keys import SessionKeys
+from wavetele.common.keys import SessionKeys, suffix_of
 from wavetele.common.network import NetworkConfig
 from wavetele.common.scenario import load_scenario
 from wavetele.netem.control import apply_update, get_config, set_config
-from wavetele.netem.core import DIRECTIONS, Copy, Netem, Pair
-from wavetele.netem.outbox import PacedOutbox
+from wavetele.netem.core import DIRECTIONS, TRUTH_FIELDS, Copy, Netem, Pair
 from wavetele.netem.scheduler import ReleaseScheduler, WallClock
 from zenoh.handlers import FifoChannel
 
 from wavetele import __version__
+from wavetele.kit.outbox import BatchOutbox
 from wavetele.kit.realtime import make_io_realtime
-from wavetele.kit.record_barrier import RECORD_WAIT_S, wait_until_recorded
+from wavetele.kit.record_barrier import RECORD_WAIT_S, RecorderWatch, wait_until_recorded
 from wavetele.kit.shutdown import GracefulStop
-from wavetele.kit.zenoh_session import add_zenoh_args, declare_data_publisher, declare_wave_publisher, open_session, zenoh_config
+from wavetele.kit.zenoh_session import (
+    add_zenoh_args,
+    declare_data_publisher,
+    declare_record_publisher,
+    declare_wave_publisher,
+    open_session,
+    zenoh_config,
+)
 
 __all__ = ["ProxyConfig", "default_pairs", "format_summary", "parse_pair", "register", "run"]
 
 # The release thread is the only busy Python thread; the once-a-second report and the control
 # queryable can hold the GIL against it for this long at a time (Python's default: 5 ms).
 SWITCH_INTERVAL_US = 100.0
-SPIN_US = 300.0  # measured: 200 µs left idle p99 at 230–420 µs (wake-ups later than the spin), 300 µs gave 100–250
-POLL_US = 200.0
+# no spinning by default: a 300 µs spin before each release cost about half a core on two cores (NOTES,
+# issue 13), starving the recorder; the release thread sleeps to each due time on CLOCK_MONOTONIC instead
+SPIN_US = 0.0
+POLL_US = 500.0  # a due time is computed from Zenoh's ingress stamp, so taking arrivals later only costs when due < poll
 QUEUE_SAMPLES = 100_000  # Zenoh-side queue per pair (100 s at 1 kHz): a full one would block Zenoh's thread
 MAX_QUEUED_NS = 1_000_000_000  # an ingress stamp older than this (or in the future) is not trusted
-TRUTH_PER_S = 5000.0  # truth records a second at most (2.5 × a 1 kHz run's two directions): a flush's burst
-TRUTH_BURST = 50  # is spread over about two seconds instead of overflowing the recorder's link (outbox)
-TRUTH_FLUSH_S = 3.0  # at the stop, still paced for this long (15 000 records), then the rest at once
+TRUTH_MAX_RECORDS = 120_000  # truth rows that may wait for a stalled recorder: 60 s of a 1 kHz run's two directions
+TRUTH_CLOSE_S = 8.0  # at the stop, how long the outbox may take to hand its last batches over
 
 
 @dataclass(frozen=True)
@@ -69,6 +78,7 @@ class ProxyConfig:
     switch_interval_us: float = SWITCH_INTERVAL_US  # sys.setswitchinterval while running
     rt_priority: int = 0  # SCHED_FIFO priority of the release thread (0: normal scheduling)
     report_period_s: float = 1.0  # meta and state publication period
+    summary_json: Path | None = None  # also write the exit summary (with what netem produced for the recording) here
 
 
 def default_pairs(keys: SessionKeys) -> tuple[Pair, ...]:
@@ -129,8 +139,11 @@ class _Proxy:
         self._zid = str(session.zid())
         self._error_kinds: set[str] = set()
         self._control_lock = threading.Lock()
-        self._truth_pub = declare_data_publisher(session, self.keys.truth)
-        self._truth_out = PacedOutbox(self._truth_pub.put, self.now, rate_per_s=TRUTH_PER_S, burst=TRUTH_BURST)
+        self._truth_pub = declare_record_publisher(session, self.keys.truth)
+        self._recorder = RecorderWatch(session, self.keys)
+        self._truth_out = BatchOutbox(self._truth_pub.put, TRUTH_FIELDS, max_records=TRUTH_MAX_RECORDS, name="netem-outbox",
+                                      ready=self._recorder)  # fmt: skip
+        self.truth_records = 0  # produced, by this proxy's own count (the release thread only)
         self._state_pub = declare_data_publisher(session, self.keys.netem_state)
         self._meta_pub = declare_data_publisher(session, self.keys.meta("netem"))
         self._outs = {p.target: declare_wave_publisher(session, p.target) for p in cfg.pairs}
@@ -149,6 +162,7 @@ class _Proxy:
             sub = self.session.declare_subscriber(p.source, FifoChannel(QUEUE_SAMPLES))
             self._subs.append(sub)
             self._queues.append((p, sub.handler))
+        self._truth_out.start()
         self.scheduler.start()
         self._queryable = self.session.declare_queryable(self.keys.netem_control, self._on_query)
         self._token = self.session.liveliness().declare_token(self.keys.alive("netem"))
@@ -158,10 +172,11 @@ class _Proxy:
         for sub in self._subs:
             sub.undeclare()  # the queue keeps what it holds
         self.netem.abandoned(self.scheduler.stop(drain=drain))
-        self._truth_out.flush(TRUTH_FLUSH_S)
+        self.truth_flushed = self._truth_out.close(TRUTH_CLOSE_S)
 
     def _truth(self, record: dict[str, Any]) -> None:
-        self._truth_out.append(msgpack.packb(record))
+        self.truth_records += 1
+        self._truth_out.row(list(record.values()))  # in TRUTH_FIELDS order (netem.core._record)
 
     def _release(self, batch: list[Copy]) -> None:
         """Hand every due copy to Zenoh; the books (truth, histograms) wait for ``_poll``."""
@@ -174,7 +189,6 @@ class _Proxy:
         """Until ``deadline_ns``: the books of released copies, then arrivals, one per pair in turn.
         True if work is left."""
         now, books, released, arrive = self.now, self._books, self.netem.released, self.netem.arrive
-        self._truth_out.send_due()
         while books:
             if now() >= deadline_ns:
                 return True
@@ -261,8 +275,8 @@ class _Proxy:
             "config_hash": self.netem.config_hash,
             "errors": self.errors,
             "foreign_stamps": self.foreign_stamps,
-            "truth_queued": len(self._truth_out),
-            "truth_queue_high_water": self._truth_out.high_water,
+            "truth_records": self.truth_records,
+            "truth_outbox": self._truth_out.stats(),
             "directions": self.netem.summary(),
         }
 
@@ -299,11 +313,25 @@ def run(cfg: ProxyConfig, conf: zenoh.Config) -> int:
             proxy.stop(drain=cfg.drain)
             proxy.report()
             recorded = proxy.wait_until_recorded()
-            print(format_summary(proxy.state(), drained=cfg.drain), flush=True)
+            state = proxy.state()
+            print(format_summary(state, drained=cfg.drain), flush=True)
+            if cfg.summary_json:
+                cfg.summary_json.write_text(json.dumps(summary_of(proxy, state, recorded), indent=2) + "\n", encoding="utf-8")
             print(f"netem: recorder {recorded}", file=sys.stderr, flush=True)
     finally:
         sys.setswitchinterval(switch)
     return 0
+
+
+def summary_of(proxy: _Proxy, state: dict[str, Any], recorded: str) -> dict[str, Any]:
+    """The exit summary: the state, the CPU used, and what netem produced for the recording by its own counters."""
+    directions = state["directions"]
+    produced = {"netem/truth": proxy.truth_records}
+    for pair in proxy.cfg.pairs:
+        produced[suffix_of(pair.target)] = directions[pair.direction]["fates"]["delivered"]
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return {**state, "role": "netem", "produced": produced, "cpu_s": r.ru_utime + r.ru_stime, "recorded": recorded,
+            "truth_flushed": proxy.truth_flushed}  # fmt: skip
 
 
 def _banner(proxy: _Proxy) -> str:
@@ -357,15 +385,17 @@ def proxy_config(args: argparse.Namespace) -> ProxyConfig:
         raise ConfigError("--rt-priority", str(args.rt_priority), "must be 0 (off) or a SCHED_FIFO priority 1–99")
     for name, value in (
         ("--max-bytes", args.max_bytes),
-        ("--spin-us", args.spin_us),
         ("--poll-us", args.poll_us),
         ("--switch-interval-us", args.switch_interval_us),
     ):
         if value <= 0:
             raise ConfigError(name, str(value), "must be positive")
+    if args.spin_us < 0:
+        raise ConfigError("--spin-us", str(args.spin_us), "must be ≥ 0 (0: no spinning)")
     return ProxyConfig(network=_network_from_args(args), session=args.session, pairs=pairs, epoch_ns=args.epoch_ns,
                        max_bytes=args.max_bytes, drain=args.drain, spin_us=args.spin_us, poll_us=args.poll_us,
-                       switch_interval_us=args.switch_interval_us, rt_priority=args.rt_priority)  # fmt: skip
+                       switch_interval_us=args.switch_interval_us, rt_priority=args.rt_priority,
+                       summary_json=args.summary_json)  # fmt: skip
 
 
 def register(sub: Any) -> None:
@@ -398,8 +428,13 @@ def register(sub: Any) -> None:
         help="at stop, release in-flight packets at their due time (default: drop them, fate shutdown)",
     )
     p.add_argument(
-        "--spin-us", type=float, default=SPIN_US, metavar="US", help=f"spin this long before each due time (default: {SPIN_US:g})"
+        "--spin-us",
+        type=float,
+        default=SPIN_US,
+        metavar="US",
+        help=f"spin this long before each due time instead of sleeping to it (default: {SPIN_US:g}, no spinning)",
     )
+    p.add_argument("--summary-json", type=Path, metavar="FILE", help="also write the exit summary as JSON")
     p.add_argument("--poll-us", type=float, default=POLL_US, metavar="US",
                    help=f"take arrivals from Zenoh at least this often (default: {POLL_US:g})")  # fmt: skip
     p.add_argument("--switch-interval-us", type=float, default=SWITCH_INTERVAL_US, metavar="US",

@@ -1,12 +1,12 @@
-"""The release scheduler: one heap of due times, served by one thread that sleeps, then spins.
+"""The release scheduler: one heap of due times, served by one thread that sleeps to each due time.
 
-Measured on this 2-core VM, a thread woken by a timer is 40–100 µs late at the median and
-150–500 µs at p99, so no timer alone meets a 300 µs p99: the thread sleeps until ``spin_ns``
-before the earliest due time (with the kernel's timer slack cut from 50 µs to 1 ns) and spins
-on the clock for the rest. A spinning Python thread holds the GIL, and handing the GIL back
-and forth with other busy threads cost milliseconds in our measurements, so this thread also
-does the arrivals' work: between releases it calls ``poll()`` at least every ``poll_ns``, and
-the proxy's ``poll`` takes packets from Zenoh's own queues (no Python callback threads).
+The thread sleeps to an absolute deadline on CLOCK_MONOTONIC (``clock_nanosleep``, timer slack
+cut from 50 µs to 1 ns): the earliest due time, or the next poll. It used to spin the last
+300 µs before each release, which on two cores cost about half a core and starved the recorder
+and Zenoh's threads; ``spin_ns`` (default 0) keeps that available for a quiet host. Handing the
+GIL back and forth with other busy threads cost milliseconds in our measurements, so this thread
+also does the arrivals' work: between releases it calls ``poll()`` at least every ``poll_ns``,
+and the proxy's ``poll`` takes packets from Zenoh's own queues (no Python callback threads).
 
 Clock: ``time.monotonic_ns()`` shifted once, at start, onto ``time.time_ns()``. It reads as
 wall-clock nanoseconds (comparable with the senders' ``time.time_ns()`` stamps and with
@@ -16,8 +16,6 @@ early or hang for the size of the step.
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
 import heapq
 import itertools
 import threading
@@ -25,38 +23,23 @@ import time
 from collections.abc import Callable
 from typing import Generic, TypeVar
 
+from wavetele.kit.pacing import SystemClock, cut_timer_slack, sleep_until_monotonic
 from wavetele.kit.realtime import make_realtime
 
 __all__ = ["ReleaseScheduler", "WallClock"]
 
 T = TypeVar("T")
 
-_PR_SET_TIMERSLACK = 29
 _FOREVER = 2**63 - 1
 
 
-class WallClock:
-    """Monotonic nanoseconds on the wall-clock scale (``time.time_ns()`` at start)."""
+class WallClock(SystemClock):
+    """Monotonic nanoseconds on the wall-clock scale (``time.time_ns()`` at start): ``now_ns`` is ``pace_ns``."""
 
     def __init__(self) -> None:
-        # the offset from the tightest of a few (monotonic, wall, monotonic) readings
-        best = None
-        for _ in range(9):
-            a = time.monotonic_ns()
-            w = time.time_ns()
-            b = time.monotonic_ns()
-            if best is None or b - a < best[0]:
-                best = (b - a, w - (a + b) // 2)
-        offset = best[1]
-        self.offset_ns = offset
-        mono = time.monotonic_ns
-        self.now_ns: Callable[[], int] = lambda: mono() + offset
-
-
-def _cut_timer_slack() -> None:
-    """Ask Linux to wake this thread within 1 ns of its timeout instead of the default 50 µs."""
-    with contextlib.suppress(OSError, AttributeError):  # not Linux: the default slack only costs precision
-        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0)
+        super().__init__()
+        self.offset_ns = self._shift
+        self.now_ns: Callable[[], int] = self.pace_ns
 
 
 def _no_poll(deadline_ns: int) -> bool:
@@ -74,9 +57,12 @@ class ReleaseScheduler(Generic[T]):
     """
 
     def __init__(self, release: Callable[[list[T]], None], now_ns: Callable[[], int], *, poll: Callable[[int], bool] = _no_poll,
-                 spin_ns: int = 200_000, poll_ns: int = 200_000, rt_priority: int = 0):  # fmt: skip
+                 spin_ns: int = 0, poll_ns: int = 500_000, rt_priority: int = 0,
+                 sleep_until: Callable[[int], None] | None = None):  # fmt: skip
         self._release = release
         self._now = now_ns
+        # an absolute sleep on the scale of ``now_ns``; by default ``now_ns`` is monotonic time shifted by a constant
+        self._sleep_until = sleep_until or self._shifted_sleep(now_ns)
         self._poll = poll
         self._spin_ns = spin_ns
         self._poll_ns = poll_ns
@@ -91,6 +77,11 @@ class ReleaseScheduler(Generic[T]):
         self._left: list[T] = []
         self.failure: BaseException | None = None  # what stopped the thread, if it was not stop()
         self._thread = threading.Thread(target=self._main, name="netem-release", daemon=True)
+
+    @staticmethod
+    def _shifted_sleep(now_ns: Callable[[], int]) -> Callable[[int], None]:
+        shift = now_ns() - time.monotonic_ns()
+        return lambda deadline_ns: sleep_until_monotonic(deadline_ns - shift)
 
     def start(self) -> None:
         """Start the thread; returns once its scheduling settings are applied (see ``rt_error``)."""
@@ -124,7 +115,7 @@ class ReleaseScheduler(Generic[T]):
             self._started.set()
 
     def _run(self) -> None:
-        _cut_timer_slack()
+        cut_timer_slack()
         if self._rt_priority:
             self.rt_error = make_realtime(self._rt_priority)
         self._started.set()
@@ -133,7 +124,7 @@ class ReleaseScheduler(Generic[T]):
         while True:
             t = now()
             if heap and heap[0][0] - t <= spin:
-                while now() < heap[0][0]:  # only this thread pops: the top can only get earlier
+                while now() < heap[0][0]:  # only this thread pops: the top can only get earlier (spin_ns > 0 only)
                     pass
                 batch = []
                 with lock:
@@ -155,5 +146,4 @@ class ReleaseScheduler(Generic[T]):
                     return
                 stopping = True
                 continue
-            wake = min(deadline, now() + poll_ns)
-            time.sleep(max(0, wake - now()) / 1e9)
+            self._sleep_until(min(deadline, t + poll_ns))

@@ -1,4 +1,4 @@
-"""A test's own Zenoh session that watches the stations' telemetry (msgpack maps) as they publish."""
+"""A test's own Zenoh session that watches the stations' telemetry (a row per tick, in batches) as they publish."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import threading
 import time
 from collections.abc import Iterator
 
-import msgpack
 import zenoh
+from wavetele.common.batch import unpack_batch
 
 
 class Observer:
@@ -20,10 +20,12 @@ class Observer:
 
     def _cb(self, role: str):
         def cb(sample: zenoh.Sample) -> None:
-            row = msgpack.unpackb(sample.payload.to_bytes())
-            row["rx_ns"] = time.time_ns()
+            rows = unpack_batch(sample.payload.to_bytes()).maps()
+            rx_ns = time.time_ns()
+            for row in rows:
+                row["rx_ns"] = rx_ns
             with self.lock:
-                self.rows[role].append(row)
+                self.rows[role].extend(rows)
 
         return cb
 

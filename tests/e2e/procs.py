@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import socket
@@ -75,3 +76,24 @@ def procs(tmp_path: Path) -> Iterator[Procs]:
         yield ps
     finally:
         ps.close()
+
+
+@contextlib.contextmanager
+def probe_beside(seconds: float, out: Path, *, rt_priority: int = 10) -> Iterator[dict]:
+    """A bare probe loop (``wavetele.kit.probe``) running while the block runs; its loop summary fills the dict after.
+
+    Timing is judged against it: on this kind of host a bare 1 kHz loop alone is milliseconds late at p99 on a bad day."""
+    summary: dict = {}
+    proc = subprocess.Popen([sys.executable, "-m", "wavetele.kit.probe", "--duration", f"{seconds}", "--rt-priority",
+                             str(rt_priority), "--summary-json", str(out)], start_new_session=True)  # fmt: skip
+    try:
+        yield summary
+    finally:
+        try:
+            proc.wait(timeout=seconds + 30)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        if out.exists():
+            summary.update(json.loads(out.read_text())["loop"])

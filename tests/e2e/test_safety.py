@@ -50,8 +50,10 @@ def test_slave_killed_restarted_then_master_killed(tmp_path):
         ps.start("slave2", _station("slave", port, session))
         t_back = time.time_ns()
         wait_for(lambda: (r := obs.latest("master")) is not None and r["peer_alive"] == 1 and r["fade"] == 1.0, 30, "resume")
+        # its telemetry follows (an outbox holds its first batches up to 2 s, until it sees a recorder; there is none here)
+        wait_for(lambda: obs.since("slave", t_back), 10, "the new slave's telemetry")
         slave_rows = obs.since("slave", t_back)
-        assert slave_rows and slave_rows[-1]["rx_seq"] > 0  # the new slave holds the master's packets
+        assert slave_rows[-1]["rx_seq"] > 0  # the new slave holds the master's packets
 
         # kill -9 of the master: the slave holds and comes to rest
         ps.stop("master", signal.SIGKILL)

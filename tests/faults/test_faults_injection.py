@@ -83,17 +83,12 @@ def test_hostile_packets_at_1khz_are_counted_by_reason_and_change_nothing(tmp_pa
     assert attack_p99 <= max(2.0 * clean_p99, TRACKING_M), (clean_p99, attack_p99)
     assert np.all(np.isfinite(series["slave.x"])) and np.all(np.isfinite(series["slave.f_actuator"]))
 
-    # the recorder kept the slave's input key: netem's deliveries (as netem counts them, its last state) and the
-    # attacker's packets. Since the recorder's CPU per message fell by 40 % (2026-12-15) all of them in 9 of 10
-    # runs; in the tenth netem's link to the recorder lost 163 of them (0.8 %) and 941 truth records. Before
-    # that change it lost 0–14 % of this key in most runs. Open (docs/faults.md); the stations' and netem's
-    # streams are checked exactly in test_faults_network and in the soak.
+    # the recording holds netem's deliveries exactly (each rebuilt from the master's batch and netem's truth row), and
+    # not the attacker's packets: they are nobody's record (the slave's counters above are their account)
     delivered = rec.maps("netem/state")[-1]["directions"]["forward"]["fates"]["delivered"]
-    truth = sum(1 for r in rec.maps("netem/truth") if r.get("dir") == "forward" and r.get("fate") == "delivered")
     recorded, injected = rec.channels[rec.topic("m2s/recv")].count, sum(sent.values())
-    report("injection-recording", recorded=recorded, delivered=delivered, injected=injected, truth_records=truth,
-           shortfall=delivered + injected - recorded)  # fmt: skip
-    assert 0.95 * (delivered + injected) <= recorded <= delivered + injected, (recorded, delivered, injected)
+    report("injection-recording", recorded=recorded, delivered=delivered, injected=injected)
+    assert recorded == delivered, (recorded, delivered, injected)
     assert rec.metadata["recording"]["dropped_queue_full"] == "0"
 
     # and the run's own analysis of that recording neither crashes nor is lost

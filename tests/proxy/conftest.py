@@ -18,6 +18,7 @@ from pathlib import Path
 import msgpack
 import pytest
 import zenoh
+from wavetele.common.batch import unpack_batch
 from wavetele.common.config import to_dict
 from wavetele.common.keys import SessionKeys
 from wavetele.common.network import NetworkConfig
@@ -100,8 +101,10 @@ def start_proxy(tmp_path: Path) -> Iterator[Callable[..., Proxy]]:
         proxy_ep, own_ep = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"
         cfg = tmp_path / f"{name}.toml"
         cfg.write_text(dumps(to_dict(net)), encoding="utf-8")
+        # SCHED_FIFO as ``wavetele run`` starts it: the release thread sleeps to each due time, and on a busy machine only
+        # a real-time thread wakes within tens of µs (refused without root: then the timing asserts see normal scheduling)
         argv = [sys.executable, "-m", "wavetele.cli", "netem", "--config", str(cfg), "--session", name,
-                "--listen", proxy_ep, "--connect", own_ep, *extra]  # fmt: skip
+                "--listen", proxy_ep, "--connect", own_ep, "--rt-priority", "10", *extra]  # fmt: skip
         got = Collected()
         session = zenoh.open(session_conf(own_ep, proxy_ep))
         proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -112,7 +115,7 @@ def start_proxy(tmp_path: Path) -> Iterator[Callable[..., Proxy]]:
 
         unpack = msgpack.unpackb
         session.liveliness().declare_subscriber(keys.alive("netem"), on_alive, history=True)
-        session.declare_subscriber(keys.truth, lambda s: got.truth.append(unpack(s.payload.to_bytes())))
+        session.declare_subscriber(keys.truth, lambda s: got.truth.extend(unpack_batch(s.payload.to_bytes()).maps()))
         session.declare_subscriber(keys.netem_state, lambda s: got.states.append(unpack(s.payload.to_bytes())))
         session.declare_subscriber(keys.meta("netem"), lambda s: got.meta.append(unpack(s.payload.to_bytes())))
         session.declare_subscriber(f"{keys.base}/*/recv",

@@ -10,6 +10,7 @@ import time
 import msgpack
 import numpy as np
 import pytest
+from e2e.procs import probe_beside
 from proxy.conftest import READY_TIMEOUT_S, Proxy, wait_for
 from wavetele.common.config import ConfigError, load, to_dict
 from wavetele.common.network import LinkModel, NetworkConfig
@@ -59,10 +60,11 @@ def quiesce(proxy: Proxy) -> dict:
 
 
 @pytest.mark.timeout(90)
-def test_delays_loss_and_delivery_through_real_zenoh(start_proxy):
+def test_delays_loss_and_delivery_through_real_zenoh(start_proxy, tmp_path):
     proxy = start_proxy(NET)
     n = 600
-    sent = send(proxy, n)
+    with probe_beside(n / 1000 + 0.5, tmp_path / "probe.json") as probe:
+        sent = send(proxy, n)
     state = quiesce(proxy)
     fwd, bwd = proxy.got.truth_of("forward"), proxy.got.truth_of("backward")
     assert len(fwd) == state["directions"]["forward"]["packets"] > 0.97 * n  # Zenoh's DROP may lose a few on the way in
@@ -74,9 +76,11 @@ def test_delays_loss_and_delivery_through_real_zenoh(start_proxy):
         assert all(r["planned_delay_s"] == planned for r in delivered)
         assert all(r["release_ns"] >= r["due_ns"] for r in delivered)  # never early
         assert all(r["lateness_ns"] == r["release_ns"] - r["due_ns"] for r in delivered)
-        # typical values only: a loaded 2-core machine starves any process now and then (precision: wavetele.bench.netem)
+        # typical values absolutely (a timer wake-up is tens of µs); the tail against a bare loop beside it, since the host
+        # preempts any process now and then: release lateness p99 at most twice the probe's (precision: wavetele.bench.netem)
         assert np.median(applied) == pytest.approx(planned, abs=0.5e-3)
-        assert np.percentile(applied, 90) == pytest.approx(planned, abs=2e-3)
+        late_us = np.array([(r["release_ns"] - r["due_ns"]) / 1e3 for r in delivered])
+        assert np.percentile(late_us, 99) <= max(2 * probe["lateness_us_p99"], 500.0), (np.percentile(late_us, 99), probe)
 
     # loss p = 0.2: exactly the packets an offline model with the same seed loses, by arrival index
     model = LinkModel(NET.backward, seed=NET.seed, direction="backward")

@@ -102,8 +102,8 @@ def test_recover_any_cut_point(tmp_path, synth_file, cut):
     assert n_salvaged > 0 and report.stopped_by and report.good_bytes < report.size_bytes
     fixed = tmp_path / "fixed.mcap"
     result = recover(path, fixed)
-    original = [m.data for m in Recording(synth_file).raw()]
-    kept = [m.data for m in Recording(fixed).raw()]
+    original = [m.data for m in Recording(synth_file).stored()]
+    kept = [m.data for m in Recording(fixed).stored()]
     assert result.messages == len(kept) > 0
     assert set(kept) <= set(original)
     with fixed.open("rb") as f:

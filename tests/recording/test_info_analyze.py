@@ -85,6 +85,7 @@ def test_analyze_cli_on_the_sample(tmp_path):
                          text=True, timeout=110)  # fmt: skip
     assert res.returncode == 0, res.stderr
     metrics = json.loads((tmp_path / "a" / "metrics.json").read_text())
-    assert metrics["source"]["scenario"] == "recorded"
+    assert metrics["source"]["scenario_from"] == "recorded"
+    assert metrics["source"]["scenario"] == Recording(SAMPLE).scenario().run.name
     assert metrics["packets"]["forward"]["truth"]["packets"] > 0
     assert metrics["reidentification"]["timestamp"]["rmse_s"] is not None

@@ -5,8 +5,8 @@ from __future__ import annotations
 import msgpack
 import pytest
 from mcap.reader import make_reader
+from wavetele.common.batch import pack_batch
 from wavetele.common.packets import WavePacket, encode
-from wavetele.common.telemetry import encode_state
 
 from wavetele.recording.layout import McapSink, kind_of, msgpack_spec, stamp, suffix_of
 
@@ -41,16 +41,11 @@ def test_wave_packet_stamp_is_its_send_time_and_seq_mod_2_32():
     assert stamp("wave", data, RECV) == (123_456, 7)
 
 
-def test_state_stamp_is_t_ns_and_tick():
-    data = encode_state(("x",), (0.5,), tick=42, t_ns=999)
-    assert stamp("state", data, RECV) == (999, 42)
-
-
-def test_truth_stamp_is_release_else_arrival():
-    delivered = msgpack.packb({"seq": 9, "arrival_ns": 10, "release_ns": 20})
-    lost = msgpack.packb({"seq": 9, "arrival_ns": 10, "release_ns": None})
-    assert stamp("truth", delivered, RECV) == (20, 9)
-    assert stamp("truth", lost, RECV) == (10, 9)
+@pytest.mark.parametrize("kind", ["state", "truth"])
+def test_batches_are_stamped_with_the_receive_time_without_being_unpacked(kind):
+    batch = pack_batch(3, 30, ("t_ns", "seq"), [[999, 42]])
+    assert stamp(kind, batch, RECV) == (RECV, 0)
+    assert stamp(kind, b"\xc1 not even msgpack", RECV) == (RECV, 0)  # nothing is parsed
 
 
 @pytest.mark.parametrize(

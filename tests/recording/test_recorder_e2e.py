@@ -73,7 +73,7 @@ def test_three_publishers_everything_published_is_in_the_file(procs, tmp_path, e
 
     recording = Recording(out)
     for key, want in published.items():
-        payloads = [m.data for m in recording.raw(key)]
+        payloads = [m.data for m in recording.stored(key)]
         assert len(payloads) == want["count"] > 0, key
         assert digest(iter(payloads)) == want["sha256"], f"bytes differ on {key}"
     keys = {c.key for c in recording.channels.values()}
@@ -81,8 +81,10 @@ def test_three_publishers_everything_published_is_in_the_file(procs, tmp_path, e
     assert {"meta/master", "meta/slave", "meta/netem", "recording"} <= set(recording.metadata)
     assert recording.metadata["recording"]["dropped_queue_full"] == "0"
     assert recording.attachments["scenario.toml"].decode() == dumps(synthetic_scenario(2.0).to_dict())
-    first = next(recording.raw("m2s/sent"))
-    assert first.publish_ns < first.log_ns  # the sender's stamp, then the recorder's receive time
+    first = next(recording.messages("m2s/sent"))  # rebuilt from the master's batches: its time is the send stamp
+    assert first.publish_ns == first.log_ns == first.value.send_ns
+    batch = next(recording.stored("state/master"))
+    assert batch.log_ns > first.log_ns  # the batch arrived after the tick that sent the packet
 
 
 @pytest.mark.timeout(60)
@@ -136,7 +138,7 @@ def test_sigkill_then_recover_keeps_everything_up_to_the_last_flush(procs, tmp_p
             expected.setdefault(s.key, []).append(s)
     flushed_by_ns = killed_ns - 1_500_000_000  # flush every second, plus margin for the kill's timing
     for key, samples in expected.items():
-        got = [m.data for m in recovered.raw(key)]
+        got = [m.data for m in recovered.stored(key)]
         assert got == [s.payload for s in samples[: len(got)]], f"{key}: recovered messages are not a prefix of what was sent"
         must_have = sum(1 for s in samples if s.t_ns < flushed_by_ns)
         assert len(got) >= must_have > 0, (

@@ -6,6 +6,7 @@ import json
 import signal
 from pathlib import Path
 
+import msgpack
 import numpy as np
 import pytest
 from recording.conftest import SAMPLE, WAVETELE, recorder_argv, wait_for, wait_recorder
@@ -31,12 +32,21 @@ def test_schedule_log_order_window_and_remap():
 
 
 def test_schedule_publish_order_follows_the_senders_stamps():
-    schedule, _ = load_schedule(ReplayConfig(SAMPLE, order="publish", keys=("m2s/sent", "state/master")))
+    schedule, _ = load_schedule(ReplayConfig(SAMPLE, order="publish", keys=("m2s/sent",)))
     times = [t for t, _, _ in schedule]
     assert times == sorted(times)
-    # the sender stamped packet and telemetry of one tick together: they alternate in publish order
-    keys = [k.rsplit("/", 2)[-2] for _, k, _ in schedule[:20]]
-    assert keys.count("m2s") == keys.count("state")
+    stamps = [msgpack.unpackb(data)["t"] for _, _, data in schedule]  # each packet goes out at its sender's stamp
+    assert [t - times[0] for t in times] == [s - stamps[0] for s in stamps]
+
+
+def test_schedule_sends_batches_as_stored_and_packets_one_by_one():
+    rec = Recording(SAMPLE)
+    schedule, _ = load_schedule(ReplayConfig(SAMPLE, keys=("state/master", "m2s/sent")))
+    by_key: dict[str, list[bytes]] = {}
+    for _, k, data in schedule:
+        by_key.setdefault(k.rsplit("/", 2)[-2], []).append(data)
+    assert by_key["state"] == [m.data for m in rec.stored("state/master")]
+    assert by_key["m2s"] == [m.data for m in rec.raw("m2s/sent")] and len(by_key["m2s"]) > len(by_key["state"]) / 2
 
 
 def test_schedule_replays_liveliness_only_as_tokens_and_never_the_recorders_meta():
@@ -61,11 +71,12 @@ def test_remap_rules_and_bad_input():
 def _counts_and_digests(path: Path, exclude: list[str]) -> dict[str, tuple[int, str]]:
     rec = Recording(path)
     out = {}
-    for c in rec.channels.values():
-        if any(Path(c.key).match(g) for g in exclude):
+    for topic in rec.stored_topics:  # what a recorder wrote, batches as batches
+        key = rec.channels[topic].key
+        if any(Path(key).match(g) for g in exclude):
             continue
-        payloads = [m.data for m in rec.raw(c.topic)]
-        out[c.key] = (len(payloads), digest(iter(payloads)))
+        payloads = [m.data for m in rec.stored(topic)]
+        out[key] = (len(payloads), digest(iter(payloads)))
     return out
 
 
@@ -89,7 +100,7 @@ def test_replay_into_a_fresh_recorder_gives_the_same_counts_and_bytes(procs, tmp
     assert procs.wait("record") == 0, procs.log("record")
     assert _counts_and_digests(out, NOT_REPLAYED) == want
     r = json.loads(report.read_text())
-    assert r["messages"] == total and r["loops"] == 1
+    assert r["messages"] == len(load_schedule(ReplayConfig(SAMPLE))[0]) > total and r["loops"] == 1  # and the packets
     assert r["recorded"].startswith("replay1 confirmed in "), r["recorded"]
     assert r["wall_s"] == pytest.approx(r["span_s"], abs=0.2)
 
@@ -99,7 +110,7 @@ def test_replay_into_a_fresh_recorder_gives_the_same_counts_and_bytes(procs, tmp
 def test_start_paused_waits_for_sigusr1_and_rate_scales_time(procs, tmp_path, endpoint, zsession):
     session = "paused"
     out = tmp_path / "paused.mcap"
-    rec = procs.start("record", recorder_argv(out, session, listen=endpoint))
+    rec = procs.start("record", recorder_argv(out, session, listen=endpoint, extra=("--all-keys",)))  # wave keys too
     zs = zsession(session)
     wait_recorder(zs, session, rec)
     report = tmp_path / "report.json"

@@ -122,7 +122,9 @@ def test_strangers_cannot_connect_and_members_cannot_disturb(tmp_path):
         results = {}
         for name, path in strangers.items():
             out = tmp_path / f"{name}.result.json"
-            ps.start(name, [sys.executable, "-m", "security.attacker", "connect", str(path), "--out", str(out)], prefix=attacker_env)
+            ps.start(
+                name, [sys.executable, "-m", "security.attacker", "connect", str(path), "--out", str(out)], prefix=attacker_env
+            )
             assert ps.wait(name, 60) == 0, ps.log(name)
             results[name] = json.loads(out.read_text())
         out = tmp_path / "inject.result.json"

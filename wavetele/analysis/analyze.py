@@ -73,7 +73,7 @@ def truth_stats(t: dict[str, np.ndarray]) -> dict:
 
 
 def observed_stats(o: dict[str, np.ndarray]) -> dict:
-    """One direction as the recorder saw it: loss and delay from sent vs recv matched on seq."""
+    """One direction as recorded: loss and delay from sent vs recv matched on seq (send stamp to release time)."""
     sent = dict(zip(o["sent_seq"].tolist(), o["sent_ns"].tolist(), strict=True))
     recv_seq = o["recv_seq"]
     unique = np.unique(recv_seq)
@@ -81,12 +81,14 @@ def observed_stats(o: dict[str, np.ndarray]) -> dict:
     for s, r in zip(recv_seq.tolist(), o["recv_ns"].tolist(), strict=True):
         first.setdefault(s, r)
     delays = np.array([first[s] - sent[s] for s in first if s in sent], dtype=float)
-    matched = int(np.isin(unique, o["sent_seq"]).sum())
+    matched = int(np.isin(unique, o["sent_seq"]).sum())  # only packets seen on both sides count in loss and delay
     reordered = int(np.sum(recv_seq[1:] < np.maximum.accumulate(recv_seq)[:-1])) if recv_seq.size > 1 else 0
     return {
         "sent": len(sent),
         "received": int(recv_seq.size),
         "received_unique": int(unique.size),
+        "matched": matched,
+        "unmatched_received": int(unique.size - matched),  # received, but no record of their sending
         "lost_or_in_flight": int(len(sent) - matched),
         "loss_rate": float(1 - matched / len(sent)) if sent else 0.0,
         "duplicates": int(recv_seq.size - unique.size),
@@ -133,7 +135,9 @@ def analyze(path: str | Path, out: str | Path, *, scenario: Scenario | None = No
     reid, resampled = compare(estimates, series, t0, clock_shift_ns(tables["slave"]))
     extra = {
         "source": {"file": str(rec.path), "session": rec.session, "duration_s": rec.duration_s, "messages": rec.message_count,
-                   "scenario": "--scenario" if scenario else ("recorded" if "scenario.toml" in rec.attachments else "defaults")},
+                   "scenario": sc.run.name,
+                   "scenario_from": "argument" if scenario else ("recorded" if "scenario.toml" in rec.attachments else "defaults"),
+                   "channels": {c.key: c.count for c in rec.channels.values()}},
         "packets": packets,
         "loop": loop,
         "reidentification": reid,

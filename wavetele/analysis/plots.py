@@ -12,7 +12,7 @@ import numpy as np
 
 from wavetele.common.metrics import stack_dofs
 
-__all__ = ["overview", "save"]
+__all__ = ["overview", "save", "with_gaps"]
 
 
 def _col(series: dict, name: str) -> np.ndarray | None:
@@ -22,8 +22,26 @@ def _col(series: dict, name: str) -> np.ndarray | None:
         return None
 
 
+def with_gaps(series: dict, *, factor: float = 3.0) -> dict:
+    """The series with a NaN row wherever the time axis jumps more than ``factor`` typical steps, so a line
+    plot shows missing data (ticks a recording lacks) as a gap instead of a straight line across it."""
+    t = np.asarray(series["master.t"], dtype=float)
+    if t.size < 3:
+        return series
+    steps = np.diff(t)
+    gaps = np.flatnonzero(steps > factor * np.median(steps)) + 1
+    if not gaps.size:
+        return series
+    out = {}
+    for name, col in series.items():
+        col = np.asarray(col)
+        out[name] = np.insert(col.astype(float), gaps, np.nan, axis=0) if col.shape[:1] == t.shape else col
+    return out
+
+
 def overview(series: dict, title: str) -> plt.Figure:
-    """Six stacked panels sharing the time axis (DOF 0 for n-DOF runs)."""
+    """Six stacked panels sharing the time axis (DOF 0 for n-DOF runs); missing spans are gaps."""
+    series = with_gaps(series)
     t = np.asarray(series["master.t"])
     fig, axes = plt.subplots(6, 1, figsize=(10, 13), sharex=True)
     ax = axes[0]

@@ -1,9 +1,9 @@
-"""A synthetic session: the samples a live run publishes, made by the real stations and link model.
+"""A synthetic session: the samples a live run publishes for the recorder, made by the real stations and link model.
 
-Master and slave are the same ``common.stations`` objects the processes step, the network
-is ``LinkModel`` (as netem uses it), and every sample carries the bytes the processes
-would publish (wave packets, telemetry with loop statistics, netem truth, meta) at the
-wall-clock time it would be published. It is deterministic for a scenario, seed and t0,
+Master and slave are the same station objects the processes step, the network is
+``LinkModel`` (as netem uses it), and every sample carries the bytes the processes would
+publish for the recording (the stations' batches of telemetry rows and sent packets, netem's
+batches of truth rows, meta, netem's state) at the wall-clock time it would be published. It is deterministic for a scenario, seed and t0,
 so several publisher processes can each publish their own role's share of one session
 (``python -m wavetele.bench.synth``) and a test can compare what they published with what
 the recorder wrote. :func:`write_mcap` writes it straight to a file with the recorder's own writer.
@@ -27,13 +27,15 @@ import msgpack
 import numpy as np
 
 from wavetele import __version__
+from wavetele.common.batch import pack_batch
 from wavetele.common.keys import SessionKeys
 from wavetele.common.network.link import LinkModel
 from wavetele.common.packets import WavePacket, encode
 from wavetele.common.scenario import Scenario, scenario_from_dict
 from wavetele.common.stations import MasterStation, SlaveStation, expand_fields
-from wavetele.common.telemetry import encode_state
+from wavetele.common.telemetry import telemetry_names
 from wavetele.kit.tomlout import dumps
+from wavetele.netem.core import TRUTH_FIELDS
 from wavetele.recording.layout import McapSink, kind_of
 from wavetele.recording.recorder import RecordConfig, Recorder
 
@@ -41,10 +43,11 @@ __all__ = ["ROLE_KEYS", "SynthSample", "digest", "synthetic_samples", "synthetic
 
 HOP_NS = 150_000  # one Zenoh hop on 127.0.0.1 (median measured about 133 µs)
 NETEM_LATENESS_NS = 40_000  # how late netem's release thread typically runs
+BATCH_TICKS = 10  # a batch every 10 ms, as the processes' outboxes publish them
 ROLE_KEYS = {
-    "master": ("m2s/sent", "state/master", "meta/master"),
-    "slave": ("s2m/sent", "state/slave", "meta/slave"),
-    "netem": ("m2s/recv", "s2m/recv", "netem/truth", "netem/state", "meta/netem"),
+    "master": ("state/master", "meta/master"),
+    "slave": ("state/slave", "meta/slave"),
+    "netem": ("netem/truth", "netem/state", "meta/netem"),
 }
 
 
@@ -81,26 +84,25 @@ class _Net:
         self.name = name
         self.direction = direction
         self.sent_key = keys.sent(name)
-        self.recv_key = keys.recv(name)
-        self.truth_key = keys.truth
         self.t0_ns = t0_ns
         self.arrivals: list[tuple[int, int, WavePacket]] = []  # heap of (time at the station, order, packet)
         self.order = 0
 
-    def admit(self, p: WavePacket, data: bytes, arrival_ns: int, out: list[SynthSample]) -> None:
+    def admit(self, p: WavePacket, data: bytes, arrival_ns: int, truth: list[tuple[int, list]]) -> None:
+        """Decide each copy's fate; its truth row joins ``truth`` (with the time netem books it)."""
         for d in self.model.admit((arrival_ns - self.t0_ns) / 1e9, len(data)):
-            truth = {"key": self.sent_key, "dir": self.direction, "seq": p.seq, "n": p.seq, "copy": d.copy, "size": len(data),
-                     "arrival_ns": arrival_ns, "planned_delay_s": d.planned_delay_s, "fate": d.fate,
-                     "due_ns": None, "release_ns": None, "lateness_ns": None}  # fmt: skip
+            due = release = late = None
             at = arrival_ns
             if d.delivered:
                 due = self.t0_ns + round(d.due_s * 1e9)
-                at = due + NETEM_LATENESS_NS
-                truth.update(due_ns=due, release_ns=at, lateness_ns=at - due)
-                out.append(SynthSample(at, self.recv_key, data))
+                at = release = due + NETEM_LATENESS_NS
+                late = release - due
                 self.order += 1
                 heapq.heappush(self.arrivals, (at + HOP_NS, self.order, p))
-            out.append(SynthSample(at, self.truth_key, msgpack.packb(truth)))
+            row = dict(key=self.sent_key, dir=self.direction, seq=p.seq, n=p.seq, copy=d.copy, size=len(data),
+                       arrival_ns=arrival_ns, planned_delay_s=d.planned_delay_s, due_ns=due, release_ns=release,
+                       lateness_ns=late, fate=d.fate)  # fmt: skip
+            heapq.heappush(truth, (at, [row[f] for f in TRUTH_FIELDS]))
 
     def arrived(self, now_ns: int) -> tuple[list[WavePacket], list[int]]:
         packets, times = [], []
@@ -126,6 +128,10 @@ def synthetic_samples(sc: Scenario, *, session: str, t0_ns: int, seed: int = 0) 
     netem_meta = {**meta, "role": "netem", "seed": sc.network.seed, "config_hash": sc.network.config_hash()}
     pending: list[SynthSample] = []  # heap of future samples
     every = max(1, round(sc.run.rate_hz))
+    names = telemetry_names(expand_fields(master.fields, sc.run.dof)), telemetry_names(expand_fields(slave.fields, sc.run.dof))
+    batches = {"master": _Batcher(keys.state("master"), names[0]), "slave": _Batcher(keys.state("slave"), names[1])}
+    truth_rows: list[tuple[int, list]] = []  # heap of (booked at, truth row)
+    truth_out = _Batcher(keys.truth, TRUTH_FIELDS)
     for j in range(sc.n_ticks):
         tick_ns = t0_ns + j * dt_ns
         late = rng.exponential(20_000, 2).astype(int) + 2_000  # each loop wakes a little late
@@ -138,17 +144,20 @@ def synthetic_samples(sc: Scenario, *, session: str, t0_ns: int, seed: int = 0) 
             packets, rx = net_in.arrived(t)
             p = station.step(j, packets, rx_ns=rx, send_ns=t)
             data = encode(p)
-            direction = "m2s" if role == "master" else "s2m"
-            out.append(SynthSample(t, keys.sent(direction), data))
-            net_out.admit(p, data, t + HOP_NS, out)
-            names = expand_fields(station.fields, sc.run.dof)
+            net_out.admit(p, data, t + HOP_NS, truth_rows)
             body_us = float(rng.gamma(4.0, 8.0))
-            out.append(SynthSample(t + 1000, keys.state(role), encode_state(
-                names, station.telemetry(), tick=j, t_ns=t, late_us=(t - tick_ns) / 1e3, body_us=body_us, rx_n=len(packets),
-                peer_alive=1, rejected=0, clock_offset_ns=0)))  # fmt: skip
+            batch = batches[role]
+            batch.rows.append((j, t, (t - tick_ns) / 1e3, body_us, len(packets), 1, 0, 0, *station.telemetry()))
+            batch.sent.append(data)
+            if j % BATCH_TICKS == BATCH_TICKS - 1:
+                out.append(batch.sample(t + 1000))
             if j % every == 0:
                 m = {**station_meta, "role": role, "incarnation": station.incarnation, "tick": j}
                 out.append(SynthSample(t + 2000, keys.meta(role), msgpack.packb(m)))
+        while truth_rows and truth_rows[0][0] <= now:
+            truth_out.rows.append(heapq.heappop(truth_rows)[1])
+        if j % BATCH_TICKS == BATCH_TICKS - 1 and truth_out.rows:
+            out.append(truth_out.sample(now + 3000))
         if j % every == 0:
             out.append(SynthSample(now + 3000, keys.meta("netem"), msgpack.packb(netem_meta)))
             stats = {"forward": dict(fwd.model.stats.fates), "backward": dict(bwd.model.stats.fates), "t_ns": now + 3000}
@@ -156,8 +165,29 @@ def synthetic_samples(sc: Scenario, *, session: str, t0_ns: int, seed: int = 0) 
         for s in out:
             heapq.heappush(pending, s)
     end = t0_ns + sc.n_ticks * dt_ns
+    for b in (*batches.values(), truth_out):  # what the outboxes hand over at the stop
+        if b.rows:
+            heapq.heappush(pending, b.sample(end))
     while pending and pending[0].t_ns <= end:
         yield heapq.heappop(pending)
+
+
+class _Batcher:
+    """One stream's rows (and sent packets) gathering until the next batch."""
+
+    def __init__(self, key: str, names: tuple[str, ...]):
+        self.key, self.names = key, names
+        self.rows: list = []
+        self.sent: list[bytes] = []
+        self.seq = self.first = 0
+
+    def sample(self, t_ns: int) -> SynthSample:
+        data = pack_batch(
+            self.seq, self.first, self.names, self.rows, self.sent if self.key.endswith(("/master", "/slave")) else None
+        )
+        self.seq, self.first = self.seq + 1, self.first + len(self.rows)
+        self.rows, self.sent = [], []
+        return SynthSample(t_ns, self.key, data)
 
 
 def write_mcap(path: Path, sc: Scenario, *, session: str = "synth", t0_ns: int = 1_700_000_000_000_000_000,
@@ -174,7 +204,7 @@ def write_mcap(path: Path, sc: Scenario, *, session: str = "synth", t0_ns: int =
 def _publish(args: argparse.Namespace) -> int:
     """Publish one role's share of a synthetic session over Zenoh in real time; report counts and digests."""
     from wavetele.kit.pacing import Pacer, SystemClock
-    from wavetele.kit.zenoh_session import declare_data_publisher, declare_wave_publisher, open_session, zenoh_config
+    from wavetele.kit.zenoh_session import declare_data_publisher, declare_record_publisher, open_session, zenoh_config
 
     sc = synthetic_scenario(args.duration)
     keys = SessionKeys(args.session)
@@ -182,7 +212,9 @@ def _publish(args: argparse.Namespace) -> int:
     report = {k: {"count": 0, "sha256": hashlib.sha256()} for k in mine}
     with open_session(zenoh_config(args)) as zs:
         tokens = [zs.liveliness().declare_token(keys.alive(role)) for role in args.roles]
-        pubs = {k: (declare_wave_publisher if kind_of(k) == "wave" else declare_data_publisher)(zs, k) for k in mine}
+        pubs = {
+            k: (declare_record_publisher if kind_of(k) in ("state", "truth") else declare_data_publisher)(zs, k) for k in mine
+        }
         deadline = time.monotonic() + args.wait_s
         while not all(p.matching_status for p in pubs.values()):
             if time.monotonic() > deadline:

@@ -22,7 +22,7 @@ import zenoh
 
 from wavetele.common.keys import SessionKeys
 
-__all__ = ["FINAL", "RECORD_WAIT_S", "wait_until_recorded"]
+__all__ = ["FINAL", "RECORD_WAIT_S", "RecorderWatch", "wait_until_recorded"]
 
 RECORD_WAIT_S = 5.0  # how long a process waits for the recorder at its end (wavetele run allows 10 s)
 FINAL = "final"  # the meta field whose value the recorder lists in its status once it has the record
@@ -48,6 +48,25 @@ def wait_until_recorded(
             return f"confirmed in {(time.monotonic() - started) * 1e3:.0f} ms"
         time.sleep(_POLL_S)
     return f"not confirmed after {timeout_s:g} s"
+
+
+class RecorderWatch:
+    """Is a recorder of the session in sight? Its liveliness token comes after its subscriber, so once this
+    session sees the token, what it publishes for the recording has a route to it."""
+
+    def __init__(self, session: zenoh.Session, keys: SessionKeys):
+        self.seen = False
+        self._sub = session.liveliness().declare_subscriber(keys.alive("record"), self._on, history=True)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.seen = True
+
+    def __call__(self) -> bool:
+        return self.seen
+
+    def undeclare(self) -> None:
+        self._sub.undeclare()
 
 
 def _recorders(session: zenoh.Session, keys: SessionKeys) -> bool:

@@ -1,12 +1,16 @@
 """A station as a real-time OS process: the common step code plus Zenoh, clocks and safety.
 
-The loop body per tick: drain the packets Zenoh queued since the last tick, decode them
-strictly (drops counted by reason, logged at a bounded rate), step the station, publish its
-packet and its telemetry. Everything slow (clock sync, peer watching) runs on other threads
-and only leaves a value for the loop to read.
+The loop body per tick (``StationLoop.tick``): drain the packets Zenoh queued since the last
+tick, decode them strictly (drops counted by reason, logged at a bounded rate), step the
+station, put its wave packet, and hand the telemetry row and the packet's bytes to the outbox
+(``wavetele.kit.outbox``), whose own thread publishes them for the recorder as one batch every
+10 ms with reliable, blocking delivery. The real-time path may drop a late packet; the
+recording path may not. Twenty times a second the loop also puts a small ``status`` map, the
+peer's proof of life and the status line's feed. Everything slow (clock sync, peer watching)
+runs on other threads and only leaves a value for the loop to read.
 
 No Python runs per arrival: the wave packets wait in a Zenoh FIFO channel and the peer's
-telemetry in a one-slot ring, both filled by Zenoh's threads without the GIL. With Python
+status in one-slot rings, all filled by Zenoh's threads without the GIL. With Python
 callbacks there, a callback thread (normal priority) holding the GIL was preempted by the
 SCHED_FIFO loops and held up the next tick (measured side by side: p99 lateness 400–450 µs
 and 0.23–0.44 % missed deadlines with callbacks, 140–220 µs and 0.01–0.15 % without). A packet's
@@ -35,20 +39,40 @@ from wavetele.common.keys import SessionKeys
 from wavetele.common.packets import M2S, S2M, decode, encode
 from wavetele.common.scenario import Scenario, load_scenario, shipped_path
 from wavetele.common.stations import MasterStation, SlaveStation, expand_fields
-from wavetele.common.telemetry import encode_state
+from wavetele.common.telemetry import telemetry_names
 from wavetele.kit.clocksync import ClockResponder, ClockSync
+from wavetele.kit.cpu import own_cpu_seconds
+from wavetele.kit.outbox import BatchOutbox
 from wavetele.kit.pacing import Pacer, SystemClock
 from wavetele.kit.ratelog import RateLimitedLog
 from wavetele.kit.realtime import make_io_realtime, make_realtime
-from wavetele.kit.record_barrier import RECORD_WAIT_S, wait_until_recorded
+from wavetele.kit.record_barrier import RECORD_WAIT_S, RecorderWatch, wait_until_recorded
 from wavetele.kit.shutdown import GracefulStop
-from wavetele.kit.zenoh_session import add_zenoh_args, declare_data_publisher, declare_wave_publisher, open_session
+from wavetele.kit.zenoh_session import (
+    add_zenoh_args,
+    declare_data_publisher,
+    declare_record_publisher,
+    declare_wave_publisher,
+    open_session,
+)
 from wavetele.sim.command import apply_overrides
 
-__all__ = ["PeerWatch", "StationProcessConfig", "add_station_args", "config_from_args", "run_station"]
+__all__ = [
+    "MASTER",
+    "SLAVE",
+    "PeerWatch",
+    "Role",
+    "StationLoop",
+    "StationProcessConfig",
+    "add_station_args",
+    "config_from_args",
+    "run_station",
+]
 
 DEFAULT_SCENARIO = "paper-fig9"
 INBOX_SAMPLES = 100_000  # Zenoh-side queue of arrivals (100 s at 1 kHz); the loop drains it every tick
+SWITCH_INTERVAL_S = 100e-6  # Python's default 5 ms would let the outbox thread hold the GIL that long against the loop
+_LOG = RateLimitedLog("station")
 
 
 @dataclass(frozen=True)
@@ -66,16 +90,6 @@ class StationProcessConfig:
     summary_json: Path | None
     quiet: bool
     rt_priority: int = 0
-
-    def __post_init__(self) -> None:
-        period_s = self.telemetry_every / self.scenario.run.rate_hz
-        if period_s > self.scenario.safety.link_timeout_s / 2:
-            raise ConfigError(
-                "--telemetry-every",
-                str(self.telemetry_every),
-                f"telemetry every {period_s * 1e3:.0f} ms is too sparse for the peer's "
-                f"{self.scenario.safety.link_timeout_s * 1e3:.0f} ms link timeout (at most half of it)",
-            )
 
 
 def add_station_args(p: argparse.ArgumentParser, role: str) -> None:
@@ -149,8 +163,9 @@ class PeerWatch:
         self.present = False
         self.netem_present = not via_netem
         self.last_state_ns = 0
-        self._state = session.declare_subscriber(keys.state(peer_role), RingChannel(1))
-        self._subs = [session.liveliness().declare_subscriber(keys.alive(peer_role), self._on_alive, history=True), self._state]
+        # proof of life: the peer's status, or its batches (a replayed recording has those, not the status)
+        self._heard = [session.declare_subscriber(k, RingChannel(1)) for k in (keys.status(peer_role), keys.state(peer_role))]
+        self._subs = [session.liveliness().declare_subscriber(keys.alive(peer_role), self._on_alive, history=True), *self._heard]
         if via_netem:
             self._subs.append(session.liveliness().declare_subscriber(keys.alive("netem"), self._on_netem, history=True))
 
@@ -161,45 +176,130 @@ class PeerWatch:
         self.netem_present = sample.kind == zenoh.SampleKind.PUT
 
     def alive(self) -> bool:
-        """Called once a tick: the peer's telemetry waits in a one-slot ring, so no Python runs per sample."""
+        """Called once a tick: the peer's messages wait in one-slot rings, so no Python runs per sample."""
         now = time.monotonic_ns()
-        if self._state.handler.try_recv() is not None:
-            self.last_state_ns = now
+        for sub in self._heard:
+            if sub.handler.try_recv() is not None:
+                self.last_state_ns = now
         return self.present and self.netem_present and now - self.last_state_ns < self.timeout_ns
+
+
+@dataclass(frozen=True)
+class Role:
+    """What makes a station process the master or the slave: names, keys in and out, its station class."""
+
+    name: str  # "master" or "slave"
+    peer: str  # the other station's name
+    out_dir: str  # the direction it sends ("m2s" for the master)
+    in_dir: str  # the direction it receives
+    direction_in: int  # the wire's direction code of what it receives (packets.M2S / S2M)
+    station: type[MasterStation] | type[SlaveStation]
+
+
+MASTER = Role("master", "slave", "m2s", "s2m", S2M, MasterStation)
+SLAVE = Role("slave", "master", "s2m", "m2s", M2S, SlaveStation)
+ROLES = {r.name: r for r in (MASTER, SLAVE)}
+
+# ``status/<role>``, a small map from the loop itself: the peer's proof of life (a frozen peer keeps its liveliness
+# token until the lease) and the status line's feed; at most half the link timeout apart, 20 a second by default
+STATUS_EVERY_S = 0.05
+
+
+class StationLoop:
+    """One tick of a station process, and the state carried from one tick to the next."""
+
+    def __init__(self, cfg: StationProcessConfig, role: Role, station, inbox, peer: PeerWatch, sync: ClockSync, pubs: dict,
+                 outbox: BatchOutbox, *, t0_ns: int, period_ns: int, clock: SystemClock, say):  # fmt: skip
+        sc = cfg.scenario
+        self.cfg, self.role, self.station, self.inbox, self.peer, self.sync = cfg, role, station, inbox, peer, sync
+        self.wave_put, self.status_put, self.meta_put = pubs["wave"].put, pubs["status"].put, pubs["meta"].put
+        self.outbox, self.clock, self.say = outbox, clock, say
+        self.t0_ns, self.period_ns = t0_ns, period_ns
+        self.drops: dict[str, int] = {}
+        self.rejected = 0
+        self.offset: int | None = None
+        self.alive: bool | None = None
+        self.last_body_ns = 0
+        self.rows = 0
+        self.meta: dict = {}
+        self.meta_every = max(1, round(sc.run.rate_hz))
+        self.status_every = max(1, round(sc.run.rate_hz * min(STATUS_EVERY_S, sc.safety.link_timeout_s / 2)))
+        names = outbox.names
+        x = "x" if "x" in names else "x.0"
+        self._status_idx = {k: names.index(k) for k in ("tick", "late_us", "rejected", "tau_hat", "tau_ts")}
+        self._status_idx["x"] = names.index(x)
+
+    def tick(self, k: int, now: int) -> None:
+        started = time.perf_counter_ns()
+        cfg, station = self.cfg, self.station
+        packets, rx = [], []
+        while (sample := self.inbox.try_recv()) is not None:
+            res = decode(sample.payload.to_bytes(), session=cfg.session, direction=self.role.direction_in, dof=station.dof)
+            if res.packet is None:
+                self.drops[res.reason] = self.drops.get(res.reason, 0) + 1
+                self.rejected += 1
+                _LOG.event(res.reason)
+            else:
+                packets.append(res.packet)
+                rx.append(now)
+        est = self.sync.estimate
+        if est is not None and est.offset_ns != self.offset:
+            self.offset = est.offset_ns
+            station.port.set_clock_offset(est.offset_ns)
+        alive = self.peer.alive()
+        if alive != self.alive:
+            self.alive = alive
+            self.say(f"peer {self.role.peer} {'present' if alive else 'lost'} at tick {k}")
+        pkt = station.step(k, packets, rx_ns=rx, send_ns=self.clock.now_ns(), peer_alive=alive)
+        data = encode(pkt)
+        self.wave_put(data)
+        outbox = self.outbox
+        outbox.sent(data)
+        row = None
+        if k % cfg.telemetry_every == 0:
+            row = (k, now, (now - self.t0_ns - k * self.period_ns) / 1e3, self.last_body_ns / 1e3, len(packets), int(alive),
+                   self.rejected + _gate_rejects(station.port.gate.counts), self.offset or 0, *station.telemetry())  # fmt: skip
+            outbox.row(row)
+            self.rows += 1
+        if k % self.status_every == 0:
+            self.status_put(msgpack.packb({} if row is None else {n: row[i] for n, i in self._status_idx.items()}))
+        if k % self.meta_every == 0:
+            self.meta_put(msgpack.packb({**self.meta, "clock_offset_ns": self.offset, "tick": k}))
+        self.last_body_ns = time.perf_counter_ns() - started
 
 
 def run_station(cfg: StationProcessConfig, zconf: zenoh.Config) -> int:
     """Run one station until its duration ends or a signal stops it; returns the exit code."""
-    sc = cfg.scenario
-    master = cfg.role == "master"
-    peer_role = "slave" if master else "master"
-    in_dir, out_dir = ("s2m", "m2s") if master else ("m2s", "s2m")
-    direction_in = S2M if master else M2S
+    sc, role = cfg.scenario, ROLES[cfg.role]
     keys = SessionKeys(cfg.session)
     clock = SystemClock(cfg.clock_offset_ns)
     period_ns = round(1e9 / sc.run.rate_hz)
-    log = RateLimitedLog(cfg.role)
     say = (lambda msg: None) if cfg.quiet else (lambda msg: print(f"{cfg.role}: {msg}", file=sys.stderr, flush=True))
-    drops: dict[str, int] = {}
     make_io_realtime(cfg.rt_priority)  # refused or not, the loop's own call below reports it
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)  # the outbox thread hands the GIL back within this when the loop wakes
+    cpu0 = own_cpu_seconds()
     with GracefulStop(cfg.role) as stop, open_session(zconf) as zs:
         token = zs.liveliness().declare_token(keys.alive(cfg.role))
-        in_key = keys.sent(in_dir) if cfg.direct else keys.recv(in_dir)
+        in_key = keys.sent(role.in_dir) if cfg.direct else keys.recv(role.in_dir)
         sub = zs.declare_subscriber(in_key, FifoChannel(INBOX_SAMPLES))
-        inbox = sub.handler
-        peer = PeerWatch(zs, keys, peer_role, sc.safety.link_timeout_s, via_netem=not cfg.direct)
-        wave_pub = declare_wave_publisher(zs, keys.sent(out_dir))
-        state_pub = declare_data_publisher(zs, keys.state(cfg.role))
-        meta_pub = declare_data_publisher(zs, keys.meta(cfg.role))
+        peer = PeerWatch(zs, keys, role.peer, sc.safety.link_timeout_s, via_netem=not cfg.direct)
+        pubs = {
+            "wave": declare_wave_publisher(zs, keys.sent(role.out_dir)),
+            "status": declare_data_publisher(zs, keys.status(cfg.role)),
+            "meta": declare_data_publisher(zs, keys.meta(cfg.role)),
+        }
+        record_pub = declare_record_publisher(zs, keys.state(cfg.role))
         responder = ClockResponder(zs, keys.clock(cfg.role), clock)
-        sync = ClockSync(zs, keys.clock(peer_role), clock).start()
+        sync = ClockSync(zs, keys.clock(role.peer), clock).start()
         t0 = cfg.start_at_ns if cfg.start_at_ns is not None else clock.now_ns() + 200_000_000
-        station_cls = MasterStation if master else SlaveStation
-        station = station_cls(sc, session=cfg.session, incarnation=cfg.incarnation, t0_ns=t0)
-        names = expand_fields(station.fields, sc.run.dof)
-        pacer = Pacer(period_ns, clock)
-        n_ticks = sc.n_ticks if cfg.duration_s else None
-        meta = {
+        station = role.station(sc, session=cfg.session, incarnation=cfg.incarnation, t0_ns=t0)
+        names = telemetry_names(expand_fields(station.fields, sc.run.dof))
+        recorder = RecorderWatch(zs, keys)
+        outbox = BatchOutbox(record_pub.put, names, with_sent=True, name=f"{cfg.role}-outbox", ready=recorder).start()
+        loop = StationLoop(cfg, role, station, sub.handler, peer, sync, pubs, outbox, t0_ns=t0, period_ns=period_ns, clock=clock,
+                           say=say)  # fmt: skip
+        loop.meta = meta = {
             "role": cfg.role,
             "session": cfg.session,
             "host": socket.gethostname(),
@@ -211,86 +311,50 @@ def run_station(cfg: StationProcessConfig, zconf: zenoh.Config) -> int:
             "mode": sc.control.mode,
             "scenario_name": sc.run.name,
             "scenario_toml": cfg.scenario_toml,
+            "fields": names,
         }
-        state = {"offset": None, "alive": None, "lost_at": 0, "last_body": 0}
-        decode_packet = decode
-        session_name, dof = cfg.session, sc.run.dof
-        meta_every = max(1, round(sc.run.rate_hz))
-
-        def body(k: int, now: int) -> None:
-            started = time.perf_counter_ns()
-            packets, rx = [], []
-            while (sample := inbox.try_recv()) is not None:
-                res = decode_packet(sample.payload.to_bytes(), session=session_name, direction=direction_in, dof=dof)
-                if res.packet is None:
-                    drops[res.reason] = drops.get(res.reason, 0) + 1
-                    log.event(res.reason)
-                else:
-                    packets.append(res.packet)
-                    rx.append(now)
-            est = sync.estimate
-            if est is not None and est.offset_ns != state["offset"]:
-                state["offset"] = est.offset_ns
-                station.port.set_clock_offset(est.offset_ns)
-            alive = peer.alive()
-            if alive != state["alive"]:
-                state["alive"] = alive
-                say(f"peer {peer_role} {'present' if alive else 'lost'} at tick {k}")
-            pkt = station.step(k, packets, rx_ns=rx, send_ns=clock.now_ns(), peer_alive=alive)
-            wave_pub.put(encode(pkt))
-            if k % cfg.telemetry_every == 0:
-                state_pub.put(
-                    encode_state(
-                        names,
-                        station.telemetry(),
-                        tick=k,
-                        t_ns=now,
-                        late_us=(now - (t0 + k * period_ns)) / 1e3,
-                        body_us=state["last_body"] / 1e3,
-                        rx_n=len(packets),
-                        peer_alive=int(alive),
-                        rejected=sum(drops.values()) + _gate_rejects(station.port.gate.counts),
-                        clock_offset_ns=state["offset"] or 0,
-                    )
-                )
-            if k % meta_every == 0:
-                meta_pub.put(msgpack.packb({**meta, "clock_offset_ns": state["offset"], "tick": k}))
-            state["last_body"] = time.perf_counter_ns() - started
-
+        pacer = Pacer(period_ns, clock)
         rt = make_realtime(cfg.rt_priority)
         say(
             f"session {cfg.session}, {sc.control.mode}, {sc.run.rate_hz:g} Hz, listening on {in_key}; "
             f"loop {'SCHED_FIFO ' + str(cfg.rt_priority) if not rt else 'normal scheduling (' + rt + ')'}"
         )
         try:
-            pacer.run(t0, body, n_ticks=n_ticks, should_stop=stop.is_set)
+            pacer.run(t0, loop.tick, n_ticks=sc.n_ticks if cfg.duration_s else None, should_stop=stop.is_set)
         finally:
             sync.stop()
-            for entity in (sub, responder.queryable, token):
+            for entity in (sub, responder.queryable, token, recorder):
                 entity.undeclare()
-        recorded = wait_until_recorded(zs, keys, meta_pub, meta, timeout_s=RECORD_WAIT_S)
-        if recorded.startswith("not"):
+        cpu_loop = own_cpu_seconds() - cpu0
+        flushed = outbox.close(RECORD_WAIT_S)
+        recorded = wait_until_recorded(zs, keys, pubs["meta"], meta, timeout_s=RECORD_WAIT_S)
+        if recorded.startswith("not") or not flushed:
             say(f"the recorder lags: its file may lack this process's last messages ({recorded})")
         summary = {
             "role": cfg.role,
             "stopped_by": stop.signal_name or "end",
             "loop": pacer.stats.summary(),
-            "rx_drops": drops,
+            "cpu_s": cpu_loop,
+            "rx_drops": loop.drops,
             "gate": dict(station.port.gate.counts),
             "sent": station.seq,
-            "clock_offset_ns": state["offset"],
+            # what this process produced for the recording, by its own counters: the file must hold exactly these
+            "produced": {f"{role.out_dir}/sent": station.seq, f"state/{cfg.role}": loop.rows},
+            "outbox": outbox.stats() | {"failure": repr(outbox.failure) if outbox.failure else None},
+            "clock_offset_ns": loop.offset,
             "clock_rtt_ns": sync.estimate.rtt_ns if sync.estimate else None,
             "scheduling": f"SCHED_FIFO {cfg.rt_priority}" if not rt else f"normal ({rt})",
             "recorded": recorded,
         }
+    sys.setswitchinterval(switch)
     if cfg.summary_json:
         cfg.summary_json.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     if not cfg.quiet:
-        loop = summary["loop"]
+        lp = summary["loop"]
         print(
-            f"{cfg.role}: {loop['ticks']} ticks, late {loop['late_ticks']} ({loop['late_share']:.2%}), missed {loop['missed_deadlines']}, "
-            f"lateness p50/p99/max {loop['lateness_us_p50']:.0f}/{loop['lateness_us_p99']:.0f}/{loop['lateness_us_max']:.0f} µs, "
-            f"body p99 {loop['body_us_p99']:.0f} µs, drops {drops or 'none'}",
+            f"{cfg.role}: {lp['ticks']} ticks, late {lp['late_ticks']} ({lp['late_share']:.2%}), missed {lp['missed_deadlines']}, "
+            f"lateness p50/p99/max {lp['lateness_us_p50']:.0f}/{lp['lateness_us_p99']:.0f}/{lp['lateness_us_max']:.0f} µs, "
+            f"body p50/p99 {lp['body_us_p50']:.0f}/{lp['body_us_p99']:.0f} µs, drops {loop.drops or 'none'}",
             file=sys.stderr,
         )
     return 0

@@ -23,6 +23,7 @@ __all__ = [
     "RENDEZVOUS",
     "add_zenoh_args",
     "declare_data_publisher",
+    "declare_record_publisher",
     "declare_wave_publisher",
     "open_session",
     "zenoh_argv",
@@ -129,8 +130,20 @@ def declare_wave_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
 
 
 def declare_data_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
-    """Telemetry and truth: ordinary data priority, never blocking the publisher."""
+    """Meta, status and reports: ordinary data priority, never blocking the publisher."""
     return session.declare_publisher(key, priority=zenoh.Priority.DATA, congestion_control=zenoh.CongestionControl.DROP)
+
+
+def declare_record_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """Batches for the recording (``wavetele.kit.outbox``): reliable and BLOCK, so a busy link delays them, never drops them.
+
+    Only an outbox's own thread puts on it: a blocked put must never hold up a real-time loop."""
+    return session.declare_publisher(
+        key,
+        priority=zenoh.Priority.DATA,
+        congestion_control=zenoh.CongestionControl.BLOCK,
+        reliability=zenoh.Reliability.RELIABLE,
+    )
 
 
 def zenoh_argv(

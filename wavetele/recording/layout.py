@@ -3,16 +3,17 @@
 One channel per key expression (topic = the key, registered when first seen); payload bytes
 exactly as received; ``log_time`` = receive time; ``publish_time`` = the sender's own stamp
 when the payload carries one, else the receive time; ``sequence`` = the payload's sequence
-number mod 2³² (wave packet / truth ``seq``, telemetry ``tick``), else 0.
+number mod 2³² (wave packet ``seq``), else 0. Batches are stored as they came, without
+unpacking them; the reader expands them (``wavetele.recording.expand``).
 
 | kind | keys under ``wavetele/<session>/`` | encoding | publish time | sequence |
 |---|---|---|---|---|
-| wave | ``m2s/sent`` ``m2s/recv`` ``s2m/sent`` ``s2m/recv`` | msgpack | ``t`` | ``seq`` |
-| state | ``state/<role>`` | msgpack | ``t_ns`` | ``tick`` |
-| truth | ``netem/truth`` | msgpack | ``release_ns``, else ``arrival_ns`` | ``seq`` |
+| state | ``state/<role>`` (a batch: telemetry rows and the wave packets sent) | msgpack | receive time | — |
+| truth | ``netem/truth`` (a batch of truth rows) | msgpack | receive time | — |
 | meta | ``meta/<role>`` | msgpack | ``t_ns`` if present | — |
 | netem-state, other | anything else | msgpack (json / octet-stream if not) | ``t_ns`` if present | — |
 | alive | ``alive/<role>`` (liveliness changes) | json ``{"alive": bool}`` | — | — |
+| wave | ``m2s/sent`` ``m2s/recv`` ``s2m/sent`` ``s2m/recv``: not recorded by default (each packet is in its sender's batch, its fate in netem's truth); ``wavetele record --all-keys`` records them | msgpack | ``t`` | ``seq`` |
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import msgpack
 from mcap.well_known import MessageEncoding, SchemaEncoding
 
 from wavetele import __version__
+from wavetele.common.keys import session_of, suffix_of
 from wavetele.recording.writer import ChunkedWriter
 
 __all__ = [
@@ -58,24 +60,6 @@ ALIVE_SCHEMA = {
 }
 
 
-def _ours(topic: str) -> list[str] | None:
-    """``[root, session, rest]`` of a ``wavetele/<session>/<rest>`` topic (a leading ``/`` is ignored), else None."""
-    parts = topic.lstrip("/").split("/", 2)
-    return parts if len(parts) == 3 and parts[0] == "wavetele" else None
-
-
-def suffix_of(topic: str) -> str:
-    """The key below ``wavetele/<session>/`` (the whole topic if it is not one of ours)."""
-    parts = _ours(topic)
-    return topic if parts is None else parts[2]
-
-
-def session_of(topic: str) -> str | None:
-    """The ``<session>`` of a ``wavetele/<session>/…`` topic, None if it is not one of ours."""
-    parts = _ours(topic)
-    return None if parts is None else parts[1]
-
-
 def kind_of(topic: str) -> str:
     """Which of :data:`KINDS` a key expression carries."""
     rest = suffix_of(topic)
@@ -101,7 +85,7 @@ def _u64(v: object) -> int | None:
 
 def stamp(kind: str, payload: bytes, recv_ns: int) -> tuple[int, int]:
     """``(publish_time, sequence)`` of one message of this kind (see the module table)."""
-    if kind == "alive":
+    if kind in ("alive", "state", "truth"):  # batches are stored without unpacking: each row carries its own times
         return recv_ns, 0
     try:
         d = msgpack.unpackb(payload)
@@ -111,10 +95,6 @@ def stamp(kind: str, payload: bytes, recv_ns: int) -> tuple[int, int]:
         return recv_ns, 0
     if kind == "wave":
         t, seq = d.get("t"), d.get("seq")
-    elif kind == "state":
-        t, seq = d.get("t_ns"), d.get("tick")
-    elif kind == "truth":
-        t, seq = _u64(d.get("release_ns")) or d.get("arrival_ns"), d.get("seq")
     else:
         t, seq = d.get("t_ns"), None
     t, seq = _u64(t), _u64(seq)

@@ -17,6 +17,7 @@ Keys are globs (``fnmatch``: ``*`` also crosses ``/``) matched against the whole
 from __future__ import annotations
 
 import fnmatch
+import heapq
 import json
 import tomllib
 from collections import Counter
@@ -31,6 +32,7 @@ import numpy as np
 from wavetele.common.config import ConfigError
 from wavetele.common.packets import decode
 from wavetele.common.scenario import Scenario, scenario_from_dict
+from wavetele.recording.expand import RawMessage, expand
 from wavetele.recording.layout import kind_of, session_of, suffix_of
 from wavetele.recording.mcap_file import RecordingError, guard, open_indexed
 
@@ -50,15 +52,6 @@ class ChannelInfo:
     kind: str
     encoding: str
     count: int
-
-
-@dataclass(frozen=True, slots=True)
-class RawMessage:
-    topic: str
-    log_ns: int
-    publish_ns: int
-    sequence: int
-    data: bytes
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,8 +124,33 @@ class Recording:
                 self.metadata[m.name] = dict(m.metadata)  # a later record of the same name wins
             self.attachments: dict[str, bytes] = {a.name: a.data for a in guard(self.path, reader.iter_attachments())}
         self._cache: dict[str, list[RawMessage]] | None = None
+        self.stored_topics: tuple[str, ...] = tuple(self.channels)  # the channels as the file has them
+        if any(c.kind in ("state", "truth") for c in self.channels.values()):
+            self._expand_batches()
         sessions = Counter(s for s in map(session_of, self.channels) if s is not None)
         self.session: str = sessions.most_common(1)[0][0] if sessions else ""
+
+    def _expand_batches(self) -> None:
+        """Batches become one message per fact (``wavetele.recording.expand``): channels, counts and times follow."""
+        kinds = {t: c.kind for t, c in self.channels.items()}
+        stored = self.channels
+        cache = expand(self.stored(), kinds)
+        next_id = max((c.id for c in stored.values()), default=0) + 1
+        channels: dict[str, ChannelInfo] = {}
+        for topic in sorted(set(stored) | set(cache)):
+            old = stored.get(topic)
+            if old is None:
+                cid, next_id = next_id, next_id + 1
+            else:
+                cid = old.id
+            channels[topic] = ChannelInfo(cid, topic, suffix_of(topic), kind_of(topic), old.encoding if old else "msgpack",
+                                          len(cache.get(topic, [])))  # fmt: skip
+            cache.setdefault(topic, [])
+        self.channels, self._cache = channels, cache
+        times = [ms[0].log_ns for ms in cache.values() if ms] + [ms[-1].log_ns for ms in cache.values() if ms]
+        self.message_count = sum(len(ms) for ms in cache.values())
+        if times:
+            self.start_ns, self.end_ns = min(times), max(times)
 
     @property
     def duration_s(self) -> float:
@@ -168,6 +186,17 @@ class Recording:
         topics = select_topics(self.channels, keys, exclude)
         if not topics:
             return
+        a, b = self._window(start, end)
+        if self._cache is not None:  # expanded batches: the messages are in memory, merged here in log-time order
+            merged = heapq.merge(*(self._cache[t] for t in topics), key=lambda m: m.log_ns)
+            yield from (m for m in merged if (a is None or m.log_ns >= a) and (b is None or m.log_ns < b))
+            return
+        yield from self.stored(topics, start=start, end=end)
+
+    def stored(self, keys: str | Iterable[str] | None = None, *, start: float | None = None,
+               end: float | None = None) -> Iterator[RawMessage]:  # fmt: skip
+        """The messages as the file stores them (batches as batches), in log-time order; keys match stored topics."""
+        topics = select_topics(self.stored_topics, keys)
         a, b = self._window(start, end)
         with open_indexed(self.path) as (reader, _):
             for _, ch, m in guard(self.path, reader.iter_messages(topics=topics, starting_at=a, ending_before=b)):

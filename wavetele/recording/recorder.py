@@ -1,4 +1,9 @@
-"""``wavetele record``: write every sample of a session to MCAP, from a process of its own.
+"""``wavetele record``: write a session to MCAP, from a process of its own.
+
+What it subscribes to (``SessionKeys.recorded``): the stations' and netem's batches
+(``state/<role>``, ``netem/truth``: every telemetry row, every wave packet as sent, every
+packet's fate, once each), ``meta/<role>`` and netem's state; not the real-time wave keys, whose
+packets are already in the batches (``--all-keys`` records those too, e.g. for a foreign stack).
 
 A separate process because writing from inside a 1 kHz loop stalled it by milliseconds
 through the GIL (NOTES). The Zenoh callback only timestamps and copies into a bounded ring
@@ -34,6 +39,7 @@ import zenoh
 from wavetele import __version__
 from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
+from wavetele.kit.realtime import make_realtime
 from wavetele.kit.record_barrier import FINAL
 from wavetele.kit.shutdown import GracefulStop
 from wavetele.kit.zenoh_session import add_zenoh_args, declare_data_publisher, open_session, zenoh_config
@@ -66,6 +72,8 @@ class RecordConfig:
     overwrite: bool = False  # replace an existing file
     duration_s: float | None = None  # stop by itself after this long (None: until a signal)
     quiet: bool = False
+    all_keys: bool = False  # every key of the session, the real-time wave keys included (default: the recorded ones)
+    rt_priority: int = 0  # SCHED_FIFO for every thread of the recorder (0: normal scheduling): CPU hogs cannot starve it
 
     def __post_init__(self) -> None:
         if not self.queue_mib >= 0.01:
@@ -293,6 +301,8 @@ def _strings(d: dict) -> dict[str, str]:
 def run(cfg: RecordConfig, zconf: zenoh.Config) -> int:
     """Record until a signal (or ``duration_s``); returns the exit code. The file is finished on every way out."""
     limit_arenas(2)  # before the writer and Zenoh start their threads
+    # below the loops and netem, above everything of normal priority: the recording path must keep up (refused: normal)
+    rt = make_realtime(cfg.rt_priority)
     map_large(128 << 10)
     sink = open_output(cfg)
     keys = SessionKeys(cfg.session)
@@ -301,19 +311,20 @@ def run(cfg: RecordConfig, zconf: zenoh.Config) -> int:
     stopped_by = "error"
     try:
         with GracefulStop("record") as stop, open_session(zconf) as zs:
-            sub = zs.declare_subscriber(keys.all, rec.on_sample)
+            subs = [zs.declare_subscriber(k, rec.on_sample) for k in ((keys.all,) if cfg.all_keys else keys.recorded)]
             alive = zs.liveliness().declare_subscriber(keys.alive_all, rec.on_alive, history=True)
             status = zs.declare_queryable(keys.record_status, rec.on_status)
             token = zs.liveliness().declare_token(keys.alive("record"))
             meta_pub = declare_data_publisher(zs, keys.meta("record"))
             meta = {"role": "record", "session": cfg.session, "host": socket.gethostname(), "pid": os.getpid(),
                     "version": __version__, "start_ns": rec.started_ns, "out": str(cfg.out)}  # fmt: skip
-            say(f"record: recording {keys.all} to {cfg.out}")
+            say(f"record: recording {', '.join((keys.all,) if cfg.all_keys else keys.recorded)} to {cfg.out}"
+                + (f" (SCHED_FIFO {cfg.rt_priority})" if cfg.rt_priority and not rt else ""))  # fmt: skip
             end = math.inf if cfg.duration_s is None else time.monotonic() + cfg.duration_s
             while not stop.is_set() and rec.error is None and time.monotonic() < end:
                 meta_pub.put(msgpack.packb({**meta, "t_ns": time.time_ns()}))
                 stop.event.wait(max(0.0, min(1.0, end - time.monotonic())))
-            for entity in (sub, alive, status, token, meta_pub):
+            for entity in (*subs, alive, status, token, meta_pub):
                 entity.undeclare()
             stopped_by = stop.signal_name or ("error" if rec.error else "duration")
     finally:
@@ -340,6 +351,11 @@ def register(sub) -> None:
         "--min-free-mib", type=float, default=RecordConfig.min_free_mib, metavar="MIB", help="free disk needed to start"
     )
     p.add_argument("--quiet", action="store_true", help="no start and summary lines")
+    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                   help="run the recorder's threads SCHED_FIFO at priority N (needs root or CAP_SYS_NICE; default 0: off)")  # fmt: skip
+    p.add_argument("--all-keys", action="store_true",
+                   help="record every key of the session, the wave packets on */sent and */recv too (default: the batches, "
+                        "meta and netem's state, which already hold every packet once)")  # fmt: skip
     add_zenoh_args(p)
     p.set_defaults(func=main)
 
@@ -351,5 +367,6 @@ def main(args: argparse.Namespace) -> int:
     if args.duration is not None and args.duration <= 0:
         raise ConfigError("--duration", str(args.duration), "must be positive")
     cfg = RecordConfig(out=out, session=args.session, queue_mib=args.queue_mib, flush_s=args.flush_s, chunk_kib=args.chunk_kib,
-                       min_free_mib=args.min_free_mib, overwrite=args.overwrite, duration_s=args.duration, quiet=args.quiet)  # fmt: skip
+                       min_free_mib=args.min_free_mib, overwrite=args.overwrite, duration_s=args.duration, quiet=args.quiet,
+                       all_keys=args.all_keys, rt_priority=args.rt_priority)  # fmt: skip
     return run(cfg, zconf)

@@ -37,7 +37,7 @@ import zenoh
 
 from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
-from wavetele.kit.pacing import Clock, Pacer
+from wavetele.kit.pacing import Clock, Pacer, sleep_until_monotonic
 from wavetele.kit.record_barrier import RECORD_WAIT_S, wait_until_recorded
 from wavetele.kit.shutdown import GracefulStop
 from wavetele.kit.zenoh_session import add_zenoh_args, declare_data_publisher, declare_wave_publisher, open_session, zenoh_config
@@ -123,9 +123,11 @@ def load_schedule(cfg: ReplayConfig) -> tuple[list[tuple[int, str, bytes]], floa
     if not topics:
         have = ", ".join(c.key for c in rec.channels.values())
         raise ConfigError("--keys", " ".join(cfg.keys) or "(all)", f"selects no channel of {cfg.file}; channels: {have}")
-    rows = [((m.log_ns if cfg.order == "log" else m.publish_ns), m.topic, m.data) for m in rec.raw(topics)]
-    if cfg.order == "publish":
-        rows.sort(key=lambda r: r[0])
+    # what the file stores goes out as stored (batches as batches, so a recorder downstream writes the same bytes);
+    # the wave keys it holds only inside batches go out one packet at a time, as the live processes expect them
+    stored = set(rec.stored_topics)
+    messages = [*rec.stored([t for t in topics if t in stored]), *rec.raw([t for t in topics if t not in stored])]
+    rows = sorted((((m.log_ns if cfg.order == "log" else m.publish_ns), m.topic, m.data) for m in messages), key=lambda r: r[0])
     if not rows:
         return [], 0.0
     t0 = rows[0][0] + round(cfg.start_s * 1e9)
@@ -147,10 +149,10 @@ class _Monotonic(Clock):
     """Deadlines on the monotonic clock: a wall-clock step must not stretch or squeeze the replay."""
 
     def now_ns(self) -> int:
-        return time.perf_counter_ns()
+        return time.monotonic_ns()
 
-    def sleep_ns(self, ns: int) -> None:
-        time.sleep(ns * 1e-9)
+    def sleep_until(self, deadline_ns: int) -> None:
+        sleep_until_monotonic(deadline_ns)
 
 
 def _token_switch(zs: zenoh.Session, key: str, tokens: dict[str, zenoh.LivelinessToken]):

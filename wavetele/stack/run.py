@@ -30,6 +30,7 @@ from wavetele.analysis.runfiles import headline_json, json_safe
 from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
 from wavetele.common.scenario import Scenario, load_scenario, shipped_path
+from wavetele.kit.cpu import CpuMeter
 from wavetele.kit.progress import Progress
 from wavetele.kit.shutdown import GracefulStop
 from wavetele.kit.station_process import DEFAULT_SCENARIO
@@ -39,6 +40,7 @@ from wavetele.sim.command import apply_overrides
 __all__ = ["RunConfig", "free_port", "register", "run"]
 
 READY_TIMEOUT_S = 20.0
+RECORDER_BELOW = 5  # the recorder's SCHED_FIFO priority this far below the loops' (10 → 5): above any CPU hog
 STOP_TIMEOUT_S = 10.0
 
 
@@ -58,6 +60,7 @@ class RunConfig:
     record: bool = True
     status: bool = True
     rt_priority: int = 10  # SCHED_FIFO for the loops and netem's release thread where permitted (0: off)
+    probe: bool = True  # a bare probe loop beside the stations: the yardstick of their timing (``wavetele.kit.probe``)
     extra_args: dict[str, list[str]] = field(default_factory=dict)  # role → extra CLI flags (tests)
 
 
@@ -114,12 +117,17 @@ def _children(cfg: RunConfig, endpoint: str, start_ns: int) -> list[Child]:
     direct = [] if cfg.netem else ["--direct"]
     kids = []
     if cfg.record:
-        kids.append(
-            Child("record", [*_cli(), "record", "--out", str(cfg.out / "run.mcap"), "--overwrite", *zflags], logs / "record.log")
-        )
+        rt = ["--rt-priority", str(max(0, cfg.rt_priority - RECORDER_BELOW))]
+        record = [*_cli(), "record", "--out", str(cfg.out / "run.mcap"), "--overwrite", *rt, *zflags]
+        kids.append(Child("record", record, logs / "record.log"))
     if cfg.netem:
-        netem = [*_cli(), "netem", "--scenario", sc_path, "--epoch-ns", str(start_ns), "--rt-priority", str(cfg.rt_priority)]
+        netem = [*_cli(), "netem", "--scenario", sc_path, "--epoch-ns", str(start_ns), "--rt-priority", str(cfg.rt_priority),
+                 "--summary-json", str(cfg.out / "netem.summary.json")]  # fmt: skip
         kids.append(Child("netem", [*netem, *zflags], logs / "netem.log"))
+    if cfg.probe:
+        probe = [sys.executable, "-m", "wavetele.kit.probe", "--rate-hz", f"{cfg.scenario.run.rate_hz}", *dur, *timing,
+                 "--summary-json", str(cfg.out / "probe.summary.json")]  # fmt: skip
+        kids.append(Child("probe", probe, logs / "probe.log"))
     for role in ("slave", "master"):
         argv = [*_cli(), role, sc_path, *dur, *timing, *direct, "--summary-json", str(cfg.out / f"{role}.summary.json"), *zflags]
         kids.append(Child(role, argv, logs / f"{role}.log"))
@@ -129,17 +137,17 @@ def _children(cfg: RunConfig, endpoint: str, start_ns: int) -> list[Child]:
 
 
 class Monitor:
-    """Watches liveliness and, for the status line, the stations' newest telemetry.
+    """Watches liveliness and, for the status line, the stations' newest status (``status/<role>``).
 
-    The telemetry waits in one-slot ring channels that Zenoh's threads fill without Python,
-    so 2 × 1 kHz of state costs this process nothing until the status line reads it.
+    The status waits in one-slot ring channels that Zenoh's threads fill without Python, so it
+    costs this process nothing until the status line reads it, ten times a second.
     """
 
     def __init__(self, session: zenoh.Session, keys: SessionKeys):
         self.alive: set[str] = set()
         self.latest: dict[str, dict] = {}
         self._alive_sub = session.liveliness().declare_subscriber(keys.alive_all, self._on_alive, history=True)
-        self._state_subs = {role: session.declare_subscriber(keys.state(role), RingChannel(1)) for role in ("master", "slave")}
+        self._state_subs = {role: session.declare_subscriber(keys.status(role), RingChannel(1)) for role in ("master", "slave")}
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         role = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -159,7 +167,7 @@ class Monitor:
         self._refresh()
         m, s = self.latest.get("master", {}), self.latest.get("slave", {})
         if not m or not s:
-            return "waiting for telemetry"
+            return "waiting for status"
         return (
             f"τ true≈{s.get('tau_ts', 0):.2f}s τ̂={s.get('tau_hat', 0):.2f}s  x_m={m.get('x', 0):+.3f} x_s={s.get('x', 0):+.3f}  "
             f"late {max(m.get('late_us', 0), s.get('late_us', 0)):.0f}µs  rejected {m.get('rejected', 0) + s.get('rejected', 0)}"
@@ -183,6 +191,7 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
     conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
     say = print if cfg.status else (lambda *a, **k: None)
     failed: list[str] = []
+    cpu: dict[str, float] = {}
     with GracefulStop("run") as stop, zenoh.open(conf) as session:
         monitor = Monitor(session, keys)
         start_ns = time.time_ns() + 5_000_000_000
@@ -191,7 +200,7 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
         try:
             for k in kids:
                 k.start()
-            needed = {k.role for k in kids}
+            needed = {k.role for k in kids if k.role != "probe"}
             deadline = time.monotonic() + READY_TIMEOUT_S
             while not needed <= monitor.alive:
                 dead = [k for k in kids if k.poll() is not None]
@@ -208,7 +217,16 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
             stations = [k for k in kids if k.role in ("master", "slave")]
             progress = Progress(f"run {cfg.scenario.run.name}", enabled=cfg.status)
             total = cfg.scenario.run.duration_s
+            meter = CpuMeter({k.role: k.proc.pid for k in kids if k.proc is not None})
+            begin_ns, end_ns = _cpu_window(start_ns, total)
+            metering = False
             while any(k.poll() is None for k in stations):
+                now_ns = time.time_ns()
+                if not metering and not cpu and now_ns >= begin_ns:
+                    meter.start()
+                    metering = True
+                elif metering and now_ns >= end_ns:
+                    cpu, metering = meter.stop(), False
                 if stop.is_set():
                     break
                 for k in kids:
@@ -236,7 +254,92 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
             failed.append(f"analysis of {cfg.out / 'run.mcap'} failed ({type(exc).__name__}: {exc}); "
                           f"the recording is intact, retry with: wavetele analyze {cfg.out / 'run.mcap'}")  # fmt: skip
             print(f"run: {failed[-1]}", file=sys.stderr)
-    return (1 if failed else (130 if stop.signal_name else 0)), metrics
+    if metrics:
+        metrics["cpu"] = cpu
+        code = _judge(cfg, metrics, failed)
+    else:
+        code = 1 if failed else 0
+    return (code if code else (130 if stop.signal_name else 0)), metrics
+
+
+def _cpu_window(start_ns: int, duration_s: float) -> tuple[int, int]:
+    """When to read the processes' CPU: the steady run, without its first and last half second (start-up, shutdown)."""
+    margin = min(0.5, duration_s / 10)
+    return start_ns + round(margin * 1e9), start_ns + round((duration_s - margin) * 1e9)
+
+
+EXIT_INCOMPLETE = 3  # the run went through, but the recording lacks records the processes produced (metrics say which)
+
+
+def _summaries(out: Path) -> dict[str, dict]:
+    found = {}
+    for role in ("master", "slave", "netem", "probe"):
+        path = out / f"{role}.summary.json"
+        if path.exists():
+            found[role] = json.loads(path.read_text(encoding="utf-8"))
+    return found
+
+
+def completeness(summaries: dict[str, dict], recorded: dict[str, int]) -> dict:
+    """Every stream a process produced for the recording against what the file holds, by the producers' own counters."""
+    streams = {}
+    for role, summary in summaries.items():
+        for key, produced in summary.get("produced", {}).items():
+            have = recorded.get(key, 0)
+            streams[key] = {"producer": role, "produced": produced, "recorded": have, "missing": produced - have}
+    return {"complete": bool(streams) and all(v["missing"] == 0 for v in streams.values()), "streams": streams}
+
+
+def timing(summaries: dict[str, dict]) -> dict:
+    """Each loop's lateness beside the bare probe's in the same run, with the ratios the targets are stated in."""
+    probe = summaries.get("probe", {}).get("loop")
+    out: dict = {"probe": _lateness(probe) if probe else None}
+    for role in ("master", "slave"):
+        loop = summaries.get(role, {}).get("loop")
+        if loop:
+            mine = _lateness(loop)
+            if probe:
+                mine["p99_vs_probe"] = _ratio(loop["lateness_us_p99"], probe["lateness_us_p99"])
+                mine["late_share_vs_probe"] = _ratio(loop["late_share"], probe["late_share"])
+            out[role] = mine
+    netem = summaries.get("netem", {}).get("directions")
+    if netem:
+        p99 = max(d["lateness_us"]["p99"] for d in netem.values())
+        out["netem"] = {"release_lateness_us_p99": p99, "p99_vs_probe": _ratio(p99, probe["lateness_us_p99"]) if probe else None}
+    return out
+
+
+def _lateness(loop: dict) -> dict:
+    keys = ("lateness_us_p50", "lateness_us_p99", "lateness_us_p999", "late_share", "missed_share", "body_us_p50")
+    return {k: loop.get(k) for k in keys}
+
+
+def _ratio(a: float, b: float) -> float | None:
+    return a / b if b else (None if a else 1.0)
+
+
+def _judge(cfg: RunConfig, metrics: dict, failed: list[str]) -> int:
+    """The run's verdict on its own files: completeness, timing against the probe, CPU; metrics.json rewritten."""
+    summaries = _summaries(cfg.out)
+    rec = completeness(summaries, metrics.get("source", {}).get("channels", {}))
+    metrics["recording"] = rec
+    metrics["recording_complete"] = rec["complete"]
+    metrics["timing"] = timing(summaries)
+    (cfg.out / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2) + "\n", encoding="utf-8")
+    if failed:
+        return 1
+    if not rec["complete"]:
+        short = ", ".join(f"{k} {v['recorded']} of {v['produced']}" for k, v in rec["streams"].items() if v["missing"])
+        print(f"run: WARNING: the recording is incomplete: {short or 'no producer counted anything'}; "
+              f"metrics.json says which (recording.streams); exit code {EXIT_INCOMPLETE}", file=sys.stderr)  # fmt: skip
+        return EXIT_INCOMPLETE
+    return 0
+
+
+def cpu_line(cpu: dict[str, float]) -> str:
+    """``cpu: 0.83 cores (master 0.18, …)`` for the exit summary."""
+    parts = ", ".join(f"{k} {v:.2f}" for k, v in cpu.items() if k != "total")
+    return f"cpu: {cpu.get('total', 0.0):.2f} cores ({parts})"
 
 
 class _Abort(Exception):
@@ -251,7 +354,7 @@ def kill_all(kids: list[Child]) -> None:
 
 def _stop_all(kids: list[Child]) -> None:
     # stations first (they may still be finishing), then the infrastructure that records them
-    order = sorted(kids, key=lambda k: ("master", "slave", "netem", "record").index(k.role))
+    order = sorted(kids, key=lambda k: ("master", "slave", "probe", "netem", "record").index(k.role))
     for k in order:
         k.signal(signal.SIGINT)
         k.wait(STOP_TIMEOUT_S)
@@ -338,5 +441,14 @@ def main(args: argparse.Namespace) -> int:
     code, metrics = run(cfg)
     if metrics:
         print(headline_json(metrics))
-        print(f"wrote {out}/run.mcap, metrics.json, overview.png")
+        if metrics.get("cpu"):
+            print(cpu_line(metrics["cpu"]))
+        t = metrics.get("timing", {})
+        if t.get("probe"):
+            print("timing: " + ", ".join(f"{r} p99 {v['lateness_us_p99']:.0f} µs (×{v.get('p99_vs_probe') or 0:.2f} probe)"
+                                          for r, v in t.items() if r in ("master", "slave")) + f", probe p99 {t['probe']['lateness_us_p99']:.0f} µs")  # fmt: skip
+        print(
+            f"recording {'complete' if metrics.get('recording_complete') else 'INCOMPLETE'}; "
+            f"wrote {out}/run.mcap, metrics.json, overview.png"
+        )
     return code
