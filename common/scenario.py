@@ -15,6 +15,7 @@ from typing import Literal
 import numpy as np
 from wavetele.common.config import ConfigError, load, param, read_toml, reference_rows, to_dict
 from wavetele.common.identification import IdentificationConfig
+from wavetele.common.modes import MODES
 from wavetele.common.network.config import NetworkConfig
 from wavetele.common.plant import Environment, FreeSpace
 from wavetele.common.scheme_params import SchemeParams
@@ -36,8 +37,8 @@ __all__ = [
     "shipped_scenarios",
 ]
 
+# the names of MODES (wavetele.common.modes), spelled out for the type checker
 Mode = Literal["power", "wave", "wave-integral", "wave-integral-id", "lcs", "energy-monitor", "tdpa", "pd-delay"]
-MODES: tuple[str, ...] = ("power", "wave", "wave-integral", "wave-integral-id", "lcs", "energy-monitor", "tdpa", "pd-delay")
 
 
 @dataclass(frozen=True)

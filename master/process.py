@@ -1,19 +1,13 @@
-"""``wavetele master``: the operator side — operator model, master device, master wave port."""
+"""``wavetele master``: the operator side — operator model, master device, master wave port (its flags: ``process_args``)."""
 
 from __future__ import annotations
 
 import argparse
 
-from wavetele.kit.station_process import add_station_args, config_from_args, run_station
+from wavetele.kit.station_process import config_from_args, run_station
 from wavetele.kit.zenoh_session import zenoh_config
 
-__all__ = ["main", "register"]
-
-
-def register(sub) -> None:
-    p = sub.add_parser("master", help="run the master (operator side) as a real-time process", description=__doc__)
-    add_station_args(p, "master")
-    p.set_defaults(func=main)
+__all__ = ["main"]
 
 
 def main(args: argparse.Namespace) -> int:

@@ -1,9 +1,6 @@
 """``wavetele netem``: the network-impairment proxy between each direction's sent and recv keys.
 
-Every packet on a source key goes through its direction's link model and leaves, byte for
-byte, on the target key at its due time; one truth record per packet copy goes to
-``netem/truth``. The configuration can be read and changed while running through the
-``netem/control`` queryable (``--get-config``, ``--set JSON``).
+The command's description (its ``--help``) and flags: ``proxy_args``.
 """
 
 from __future__ import annotations
@@ -19,7 +16,6 @@ import time
 import traceback
 from collections import deque
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Any
 
 import msgpack
@@ -31,6 +27,7 @@ from wavetele.common.scenario import load_scenario
 from wavetele.netem.control import apply_update, get_config, set_config
 from wavetele.netem.core import DIRECTIONS, Copy, Netem, Pair
 from wavetele.netem.outbox import PacedOutbox
+from wavetele.netem.proxy_args import POLL_US, SPIN_US, SWITCH_INTERVAL_US
 from wavetele.netem.scheduler import ReleaseScheduler, WallClock
 from zenoh.handlers import FifoChannel
 
@@ -38,15 +35,10 @@ from wavetele import __version__
 from wavetele.kit.realtime import make_io_realtime
 from wavetele.kit.record_barrier import RECORD_WAIT_S, wait_until_recorded
 from wavetele.kit.shutdown import GracefulStop
-from wavetele.kit.zenoh_session import add_zenoh_args, declare_data_publisher, declare_wave_publisher, open_session, zenoh_config
+from wavetele.kit.zenoh_session import declare_data_publisher, declare_wave_publisher, open_session, zenoh_config
 
-__all__ = ["ProxyConfig", "default_pairs", "format_summary", "parse_pair", "register", "run"]
+__all__ = ["ProxyConfig", "default_pairs", "format_summary", "parse_pair", "run"]
 
-# The release thread is the only busy Python thread; the once-a-second report and the control
-# queryable can hold the GIL against it for this long at a time (Python's default: 5 ms).
-SWITCH_INTERVAL_US = 100.0
-SPIN_US = 300.0  # measured: 200 µs left idle p99 at 230–420 µs (wake-ups later than the spin), 300 µs gave 100–250
-POLL_US = 200.0
 QUEUE_SAMPLES = 100_000  # Zenoh-side queue per pair (100 s at 1 kHz): a full one would block Zenoh's thread
 MAX_QUEUED_NS = 1_000_000_000  # an ingress stamp older than this (or in the future) is not trusted
 TRUTH_PER_S = 5000.0  # truth records a second at most (2.5 × a 1 kHz run's two directions): a flush's burst
@@ -366,53 +358,6 @@ def proxy_config(args: argparse.Namespace) -> ProxyConfig:
     return ProxyConfig(network=_network_from_args(args), session=args.session, pairs=pairs, epoch_ns=args.epoch_ns,
                        max_bytes=args.max_bytes, drain=args.drain, spin_us=args.spin_us, poll_us=args.poll_us,
                        switch_interval_us=args.switch_interval_us, rt_priority=args.rt_priority)  # fmt: skip
-
-
-def register(sub: Any) -> None:
-    p = sub.add_parser("netem", help="network-impairment proxy between the sent and recv keys", description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    src = p.add_mutually_exclusive_group()
-    src.add_argument("--scenario", metavar="FILE", help="take the [network] table of this scenario (file or shipped name)")
-    src.add_argument(
-        "--config",
-        type=Path,
-        metavar="FILE",
-        help="a TOML file whose top level is a network config (seed, [forward], [backward])",
-    )
-    p.add_argument("--seed", type=int, help="override the seed of every random stream")
-    p.add_argument("--pair", action="append", metavar="DIR:FROM=TO",
-                   help="route key FROM through direction DIR (forward|backward) to key TO, repeatable; replaces the default "
-                        "forward:<base>/m2s/sent=<base>/m2s/recv and backward:<base>/s2m/sent=<base>/s2m/recv")  # fmt: skip
-    p.add_argument(
-        "--epoch-ns",
-        type=int,
-        metavar="N",
-        help="wall-clock time (time.time_ns()) of t = 0 of the delay profiles (default: start)",
-    )
-    p.add_argument(
-        "--max-bytes", type=int, default=65536, metavar="N", help="drop larger payloads (fate too-large; default: 65536)"
-    )
-    p.add_argument(
-        "--drain",
-        action="store_true",
-        help="at stop, release in-flight packets at their due time (default: drop them, fate shutdown)",
-    )
-    p.add_argument(
-        "--spin-us", type=float, default=SPIN_US, metavar="US", help=f"spin this long before each due time (default: {SPIN_US:g})"
-    )
-    p.add_argument("--poll-us", type=float, default=POLL_US, metavar="US",
-                   help=f"take arrivals from Zenoh at least this often (default: {POLL_US:g})")  # fmt: skip
-    p.add_argument("--switch-interval-us", type=float, default=SWITCH_INTERVAL_US, metavar="US",
-                   help=f"Python's GIL switch interval while running (default: {SWITCH_INTERVAL_US:g})")  # fmt: skip
-    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
-                   help="run the release thread SCHED_FIFO at priority N (1-99; needs root or CAP_SYS_NICE; default: 0, off)")  # fmt: skip
-    client = p.add_argument_group("client (talk to a running proxy instead of being one)").add_mutually_exclusive_group()
-    client.add_argument("--get-config", action="store_true", help="print the running proxy's configuration as JSON")
-    client.add_argument(
-        "--set", metavar="JSON", help='apply a partial update, e.g. \'{"forward": {"loss": {"kind": "bernoulli", "p": 0.1}}}\''
-    )
-    add_zenoh_args(p)
-    p.set_defaults(func=run_cli)
 
 
 def run_cli(args: argparse.Namespace) -> int:

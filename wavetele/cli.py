@@ -1,4 +1,9 @@
-"""``wavetele``: one command, with a subcommand per tool. Exit 0 ok, 1 failure, 2 bad usage or input."""
+"""``wavetele``: one command, with a subcommand per tool. Exit 0 ok, 1 failure, 2 bad usage or input.
+
+Building the parser imports only the commands' light ``*_args`` modules (argparse and the
+standard library), so ``--help`` answers without loading numpy, Zenoh or matplotlib; each
+command's ``func`` imports its implementation when it runs.
+"""
 
 from __future__ import annotations
 
@@ -6,28 +11,26 @@ import argparse
 import importlib
 import sys
 
-from wavetele.common.config import ConfigError
-
-# subcommand → module with ``register(subparsers)``; each sets ``func(args) -> int``
+# subcommand → light module with ``register(subparsers)``; each sets ``func(args) -> int``
 COMMANDS = {
-    "sim": "wavetele.sim.command",
-    "paper": "wavetele.study.paper",
-    "tune-sigma": "wavetele.study.tune_sigma",
-    "scenario": "wavetele.sim.scenario_command",
-    "master": "wavetele.master.process",
-    "slave": "wavetele.slave.process",
-    "netem": "wavetele.netem.proxy",
-    "router": "wavetele.stack.router",
-    "run": "wavetele.stack.run",
-    "record": "wavetele.recording.recorder",
-    "recover": "wavetele.recording.recover",
-    "export": "wavetele.analysis.export",
-    "info": "wavetele.analysis.info",
-    "replay": "wavetele.recording.replay",
-    "analyze": "wavetele.analysis.analyze",
-    "study": "wavetele.study.command",
-    "soak": "wavetele.bench.soak",
-    "bench": "wavetele.bench.command",
+    "sim": "wavetele.sim.command_args",
+    "paper": "wavetele.study.paper_args",
+    "tune-sigma": "wavetele.study.tune_sigma_args",
+    "scenario": "wavetele.sim.scenario_command_args",
+    "master": "wavetele.master.process_args",
+    "slave": "wavetele.slave.process_args",
+    "netem": "wavetele.netem.proxy_args",
+    "router": "wavetele.stack.router_args",
+    "run": "wavetele.stack.run_args",
+    "record": "wavetele.recording.recorder_args",
+    "recover": "wavetele.recording.recover_args",
+    "export": "wavetele.analysis.export_args",
+    "info": "wavetele.analysis.info_args",
+    "replay": "wavetele.recording.replay_args",
+    "analyze": "wavetele.analysis.analyze_args",
+    "study": "wavetele.study.command_args",
+    "soak": "wavetele.bench.soak_args",
+    "bench": "wavetele.bench.command_args",
 }
 
 
@@ -48,6 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from wavetele.common.config import ConfigError  # after parsing: --help never needs it
+
     try:
         return int(args.func(args) or 0)
     except ConfigError as exc:

@@ -16,7 +16,8 @@ from wavetele.common.keys import SessionKeys
 from wavetele.common.network import LinkModel, NetworkConfig
 from wavetele.netem.control import apply_update, merge
 from wavetele.netem.core import Netem, Pair, payload_seq
-from wavetele.netem.proxy import default_pairs, proxy_config, register
+from wavetele.netem.proxy import default_pairs, proxy_config
+from wavetele.netem.proxy_args import register
 from wavetele.netem.scheduler import ReleaseScheduler, WallClock
 
 pytestmark = pytest.mark.timeout(30)

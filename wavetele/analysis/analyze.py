@@ -1,18 +1,6 @@
 """``wavetele analyze FILE --out DIR``: the metrics and plots of a run, from its recording alone.
 
-Builds the series ``wavetele sim`` makes (``wavetele.recording.series``) and writes the same
-``metrics.json``, ``series.npz`` and ``overview.png``, plus what only a real run has:
-
-* ``packets``: per direction, netem's per-copy truth (fates, loss, duplicates, applied delay,
-  release lateness) and what the recorder saw (sent vs recv matched on seq: loss,
-  duplicates, reordering, delay by receive times);
-* ``loop``: per station, p50/p99/max of each loop statistic in µs (``late_us``, ``body_us``…)
-  and of the tick interval, with histograms in ``loop_timing.png``;
-* ``reidentification``: the forward delay identified offline by each estimator from the
-  recorded stream, RMSE side by side with the slave's own (``online``); ``delay.png``.
-
-The scenario is the one recorded with the run (``scenario.toml`` attachment) unless
-``--scenario`` names another; with neither, the defaults.
+The command's description (its ``--help``) and flags: ``analyze_args``.
 """
 
 from __future__ import annotations
@@ -34,7 +22,7 @@ from wavetele.kit.progress import Progress
 from wavetele.recording.reader import Recording
 from wavetele.recording.series import DIRECTIONS, clock_shift_ns, observed_delays, station_table, truth_table
 
-__all__ = ["analyze", "loop_stats", "observed_stats", "register", "truth_stats"]
+__all__ = ["analyze", "loop_stats", "observed_stats", "truth_stats"]
 
 
 def _pct(v: np.ndarray, unit: float = 1.0) -> dict:
@@ -143,17 +131,6 @@ def analyze(path: str | Path, out: str | Path, *, scenario: Scenario | None = No
     plots.save(loop_timing_figure(loop_cols, f"loop timing — {rec.path.name}"), out / "loop_timing.png")
     plots.save(delay_figure(series, resampled, scatter, f"identified vs true delay — {rec.path.name}"), out / "delay.png")
     return metrics
-
-
-def register(sub) -> None:
-    p = sub.add_parser("analyze", help="metrics, packet statistics, loop timing and offline delay identification of a recording",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    p.add_argument("file", type=Path, help="an MCAP recording")
-    p.add_argument("--out", type=Path, help="output folder (default: out/analyze-<file stem>)")
-    p.add_argument("--scenario", help="scenario TOML or shipped name to use instead of the recorded one")
-    p.add_argument("--estimators", nargs="+", choices=ESTIMATORS, default=list(ESTIMATORS), help="offline estimators to run")
-    p.add_argument("--quiet", action="store_true", help="no progress line")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

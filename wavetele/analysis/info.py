@@ -1,8 +1,6 @@
 """``wavetele info FILE``: what a recording holds, like ``mcap info`` (which is not installable here).
 
-Channels with message counts, rates and time spans; per wave key the sequence-number gaps
-(packets never seen), duplicates and reorderings, counted per sender incarnation; metadata
-and attachments. ``--json`` prints the same as one JSON object.
+The command's description (its ``--help``) and flags: ``info_args``.
 """
 
 from __future__ import annotations
@@ -19,7 +17,7 @@ import numpy as np
 
 from wavetele.recording.reader import Recording
 
-__all__ = ["ChannelStats", "SeqStats", "describe", "format_info", "register", "seq_stats"]
+__all__ = ["ChannelStats", "SeqStats", "describe", "format_info", "seq_stats"]
 
 
 @dataclass
@@ -137,13 +135,6 @@ def format_info(d: dict) -> str:
     lines.append("attachments:" + ("" if d["attachments"] else " none"))
     lines.extend(f"  {name}: {size} bytes" for name, size in d["attachments"].items())
     return "\n".join(lines)
-
-
-def register(sub) -> None:
-    p = sub.add_parser("info", help="channels, counts, rates, time span and sequence gaps of a recording", description=__doc__)
-    p.add_argument("file", type=Path, help="an MCAP recording")
-    p.add_argument("--json", action="store_true", help="print JSON instead of text")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -16,6 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from wavetele.analysis.analyze_args import ESTIMATORS
 from wavetele.common.identification import IdentificationConfig, make_estimator
 from wavetele.common.metrics import SETTLE_TOLERANCE_S
 from wavetele.common.packets import M2S, SequenceGate, decode
@@ -25,8 +26,6 @@ from wavetele.recording.reader import Recording
 from wavetele.recording.series import clock_shift_ns, station_table
 
 __all__ = ["ESTIMATORS", "compare", "reidentify"]
-
-ESTIMATORS = ("correlation", "gcc-phat", "timestamp")
 
 
 def _packets(rec: Recording, sc: Scenario) -> tuple[list, np.ndarray]:

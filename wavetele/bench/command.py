@@ -1,14 +1,6 @@
 """``wavetele bench``: the performance claims, measured side by side in one run.
 
-Prints a table per section and writes everything to JSON. Medians of repeated blocks;
-this machine is shared and noisy, so compare ratios within one run, not across runs.
-
-Sections: ``id`` (delay-identification cost per tick: recursive O(L) update vs a full
-re-correlation vs FFT), ``sim`` (simulator speed as a multiple of real time), ``loops``
-(master and slave loop lateness at 1 kHz with netem and the recorder running, and the same
-without the recorder), ``latency`` (one-way latency through the stack vs raw Zenoh),
-``netem`` (release lateness and model cost), ``writer`` (the recorder's MCAP writer vs
-mcap's), ``recorder`` (throughput limit, CPU per message), ``replay`` (timing error).
+The command's description (its ``--help``) and flags: ``command_args``.
 """
 
 from __future__ import annotations
@@ -21,18 +13,18 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
 from wavetele.analysis.runfiles import json_safe
+from wavetele.bench.command_args import SECTIONS
 from wavetele.common.identification import IdentificationConfig
 from wavetele.common.identification.correlation import CorrelationEstimator
 from wavetele.common.identification.gcc_phat import cross_correlation_fft
 from wavetele.common.scenario import load_scenario
 from wavetele.sim.lockstep import simulate
 
-__all__ = ["bench_identification", "bench_simulator", "register"]
+__all__ = ["bench_identification", "bench_simulator"]
 
 
 def _median_per_call(fn: Callable[[], None], calls: int, repeats: int) -> float:
@@ -125,18 +117,6 @@ def _table(title: str, columns: list[tuple[str, str, str]], rows: list[dict]) ->
     for r in rows:
         lines.append(" | ".join(_cell(r.get(k), f) for k, _, f in columns))
     return "\n".join(lines)
-
-
-SECTIONS = ("id", "sim", "loops", "latency", "netem", "writer", "recorder", "replay")
-
-
-def register(sub) -> None:
-    p = sub.add_parser("bench", help="measure the performance claims; print tables and write JSON", description=__doc__)
-    p.add_argument("--only", nargs="+", choices=SECTIONS, help="run only these sections")
-    p.add_argument("--skip", nargs="+", choices=SECTIONS, default=[], help="skip these sections")
-    p.add_argument("--seconds", type=float, default=20.0, help="length of each real-time measurement (default 20)")
-    p.add_argument("-o", "--out", type=Path, default=Path("out/bench.json"), help="JSON file to write")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -35,7 +35,8 @@ from mcap.writer import CompressionType, Writer
 
 from wavetele.common.keys import SessionKeys
 from wavetele.common.packets import WavePacket, encode
-from wavetele.kit.zenoh_session import add_zenoh_args, declare_wave_publisher, open_session, zenoh_argv, zenoh_config
+from wavetele.kit.zenoh_args import add_zenoh_args
+from wavetele.kit.zenoh_session import declare_wave_publisher, open_session, zenoh_argv, zenoh_config
 from wavetele.recording.layout import kind_of, stamp
 from wavetele.recording.recorder import RecordConfig
 from wavetele.recording.sample_ring import SampleRing

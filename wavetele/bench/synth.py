@@ -220,7 +220,7 @@ def digest(payloads: Iterator[bytes]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from wavetele.kit.zenoh_session import add_zenoh_args
+    from wavetele.kit.zenoh_args import add_zenoh_args
 
     p = argparse.ArgumentParser(prog="python -m wavetele.bench.synth", description=_publish.__doc__)
     p.add_argument("--roles", nargs="+", choices=tuple(ROLE_KEYS), default=list(ROLE_KEYS), help="whose keys to publish")

@@ -42,12 +42,11 @@ from wavetele.kit.ratelog import RateLimitedLog
 from wavetele.kit.realtime import make_io_realtime, make_realtime
 from wavetele.kit.record_barrier import RECORD_WAIT_S, wait_until_recorded
 from wavetele.kit.shutdown import GracefulStop
-from wavetele.kit.zenoh_session import add_zenoh_args, declare_data_publisher, declare_wave_publisher, open_session
+from wavetele.kit.zenoh_session import declare_data_publisher, declare_wave_publisher, open_session
 from wavetele.sim.command import apply_overrides
 
-__all__ = ["PeerWatch", "StationProcessConfig", "add_station_args", "config_from_args", "run_station"]
+__all__ = ["PeerWatch", "StationProcessConfig", "config_from_args", "run_station"]
 
-DEFAULT_SCENARIO = "paper-fig9"
 INBOX_SAMPLES = 100_000  # Zenoh-side queue of arrivals (100 s at 1 kHz); the loop drains it every tick
 
 
@@ -76,34 +75,6 @@ class StationProcessConfig:
                 f"telemetry every {period_s * 1e3:.0f} ms is too sparse for the peer's "
                 f"{self.scenario.safety.link_timeout_s * 1e3:.0f} ms link timeout (at most half of it)",
             )
-
-
-def add_station_args(p: argparse.ArgumentParser, role: str) -> None:
-    p.add_argument(
-        "scenario", nargs="?", default=DEFAULT_SCENARIO, help=f"scenario TOML or shipped name (default: {DEFAULT_SCENARIO})"
-    )
-    p.add_argument("--rate-hz", type=float, help="loop rate (default: the scenario's run.rate_hz, 1000)")
-    p.add_argument(
-        "--duration", type=float, metavar="S", help="stop after S seconds (default: the scenario's; 0 = run until stopped)"
-    )
-    p.add_argument("--mode", help="override control.mode")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override any scenario key (repeatable)")
-    p.add_argument("--direct", action="store_true", help="no netem in between: listen on the peer's sent key")
-    p.add_argument("--start-at-ns", type=int, metavar="NS", help="wall-clock time (time.time_ns) of tick 0")
-    p.add_argument(
-        "--clock-offset-s", type=float, default=0.0, metavar="S", help="shift this process's clock (tests of clock sync)"
-    )
-    p.add_argument("--telemetry-every", type=int, default=1, metavar="N", help="publish state every N ticks (default 1)")
-    p.add_argument("--summary-json", type=Path, metavar="FILE", help="also write the exit summary as JSON")
-    p.add_argument("--quiet", action="store_true", help="only errors on stderr")
-    p.add_argument(
-        "--rt-priority",
-        type=int,
-        default=0,
-        metavar="N",
-        help="run the control loop SCHED_FIFO at priority N (needs root or CAP_SYS_NICE; default 0: normal scheduling)",
-    )
-    add_zenoh_args(p, listens_on_rendezvous=(role == "slave"))
 
 
 def config_from_args(args: argparse.Namespace, role: str) -> StationProcessConfig:

@@ -1,4 +1,4 @@
-"""The Zenoh connection every wavetele process shares: flags, configuration, QoS, sessions.
+"""The Zenoh connection every wavetele process shares: configuration, QoS, sessions (the flags: ``zenoh_args``).
 
 Defaults make localhost work with no flags and nothing leave the machine: peer mode,
 multicast scouting off, each process listening on an ephemeral 127.0.0.1 port (so gossip
@@ -12,16 +12,15 @@ import argparse
 import contextlib
 import json
 from collections.abc import Iterator
-from pathlib import Path
 
 import zenoh
 
 from wavetele.common.config import ConfigError
 from wavetele.common.keys import valid_session
+from wavetele.kit.zenoh_args import EPHEMERAL, RENDEZVOUS
 
 __all__ = [
     "RENDEZVOUS",
-    "add_zenoh_args",
     "declare_data_publisher",
     "declare_wave_publisher",
     "open_session",
@@ -29,36 +28,9 @@ __all__ = [
     "zenoh_config",
 ]
 
-RENDEZVOUS = "tcp/127.0.0.1:7447"
-EPHEMERAL = "tcp/127.0.0.1:0"
 # A deeper transmit queue than Zenoh's default (2 batches per priority): measured here,
 # DROP with the default lost 3–5 % of 1 kHz packets when both cores were busy, 16 lost none.
 TX_QUEUE = 16
-
-
-def add_zenoh_args(p: argparse.ArgumentParser, *, listens_on_rendezvous: bool = False) -> None:
-    """The connection flags shared by master, slave, netem, record, replay and router."""
-    g = p.add_argument_group("zenoh")
-    g.add_argument("--session", default="default", help="session name: keys live under wavetele/<session>/ (default: default)")
-    g.add_argument("--zenoh-mode", choices=("peer", "client", "router"), default=None, help="zenoh mode (default: peer)")
-    default_listen = f"{RENDEZVOUS} and {EPHEMERAL}" if listens_on_rendezvous else EPHEMERAL
-    g.add_argument(
-        "--listen", action="append", metavar="ENDPOINT", help=f"endpoint to listen on, repeatable (default: {default_listen})"
-    )
-    g.add_argument(
-        "--connect",
-        action="append",
-        metavar="ENDPOINT",
-        help=f"endpoint to connect to, repeatable (default: {'none' if listens_on_rendezvous else RENDEZVOUS})",
-    )
-    g.add_argument(
-        "--zenoh-config", type=Path, metavar="FILE", help="a Zenoh JSON5 configuration file (e.g. for a router or TLS)"
-    )
-    g.add_argument("--multicast-scouting", action="store_true", help="enable multicast scouting (off by default)")
-    g.add_argument(
-        "--cfg", action="append", default=[], metavar="KEY:VALUE", help="set a Zenoh config key to a JSON5 value, repeatable"
-    )
-    p.set_defaults(_listens_on_rendezvous=listens_on_rendezvous)
 
 
 def zenoh_config(args: argparse.Namespace) -> zenoh.Config:

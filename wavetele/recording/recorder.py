@@ -1,16 +1,6 @@
 """``wavetele record``: write every sample of a session to MCAP, from a process of its own.
 
-A separate process because writing from inside a 1 kHz loop stalled it by milliseconds
-through the GIL (NOTES). The Zenoh callback only timestamps and copies into a bounded ring
-allocated at start (``wavetele.recording.sample_ring``; overflow is counted, never blocks Zenoh); one
-writer thread turns samples into MCAP messages (see ``wavetele.recording.layout``) and flushes about
-once a second, which also closes the zstd chunk in progress, so a SIGKILL loses at most the last
-second (``wavetele recover``).
-The first ``meta/<role>`` of each process becomes an MCAP metadata record, the master's
-scenario an attachment; liveliness changes are recorded as ``alive/<role>`` messages.
-
-Readiness: the liveliness token ``alive/record`` appears once the subscriber is declared.
-Live status: a query on ``wavetele/<session>/record/status`` returns JSON counters.
+The command's description (its ``--help``) and flags: ``recorder_args``.
 """
 
 from __future__ import annotations
@@ -36,12 +26,13 @@ from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
 from wavetele.kit.record_barrier import FINAL
 from wavetele.kit.shutdown import GracefulStop
-from wavetele.kit.zenoh_session import add_zenoh_args, declare_data_publisher, open_session, zenoh_config
+from wavetele.kit.zenoh_session import declare_data_publisher, open_session, zenoh_config
 from wavetele.recording.allocator import heap_stats, limit_arenas, map_large, trimmer
 from wavetele.recording.layout import McapSink, alive_payload, kind_of, stamp, suffix_of
+from wavetele.recording.recorder_args import CHUNK_KIB, FLUSH_S, MIN_FREE_MIB, QUEUE_MIB
 from wavetele.recording.sample_ring import SampleRing
 
-__all__ = ["RecordConfig", "Recorder", "open_output", "register", "run"]
+__all__ = ["RecordConfig", "Recorder", "open_output", "run"]
 
 _VOLATILE_META = ("tick", "t_ns", FINAL)  # change every second, or only at the end: no reason for new metadata
 # the writer's nap when the queue is empty; at 0.5 ms its wake-ups and GIL hand-overs cost the
@@ -57,12 +48,12 @@ _RCVBUF = 4 << 20
 class RecordConfig:
     out: Path  # the MCAP file to write
     session: str  # record wavetele/<session>/**
-    queue_mib: float = 32.0  # the ring between the Zenoh callbacks and the writer: ~24 s of a 1 kHz run (8 000 msg/s)
-    flush_s: float = 1.0  # how often finished chunks reach the disk: what survives a SIGKILL
+    queue_mib: float = QUEUE_MIB  # the ring between the Zenoh callbacks and the writer: ~24 s of a 1 kHz run (8 000 msg/s)
+    flush_s: float = FLUSH_S  # how often finished chunks reach the disk: what survives a SIGKILL
     # uncompressed size that closes a chunk before the flush does; each chunk's index stays in memory
     # until the file's summary (≈ 0.2 KiB serialised): at 256 KiB a 1 kHz run made 7 a second
-    chunk_kib: int = 4096
-    min_free_mib: float = 64.0  # refuse to start with less free disk than this
+    chunk_kib: int = CHUNK_KIB
+    min_free_mib: float = MIN_FREE_MIB  # refuse to start with less free disk than this
     overwrite: bool = False  # replace an existing file
     duration_s: float | None = None  # stop by itself after this long (None: until a signal)
     quiet: bool = False
@@ -324,24 +315,6 @@ def run(cfg: RecordConfig, zconf: zenoh.Config) -> int:
         return 1
     say(rec.summary_line())
     return 0
-
-
-def register(sub) -> None:
-    p = sub.add_parser("record", help="record every sample of a session to an MCAP file", description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    p.add_argument("--out", type=Path, help="MCAP file to write (default: recordings/<session>-<time>.mcap)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing file")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: at SIGINT/SIGTERM)")
-    p.add_argument("--queue-mib", type=float, default=RecordConfig.queue_mib, metavar="MIB",
-                   help=f"ring of samples waiting for the writer; more are dropped and counted (default {RecordConfig.queue_mib:g})")  # fmt: skip
-    p.add_argument("--flush-s", type=float, default=RecordConfig.flush_s, metavar="S", help="flush period (what a kill loses)")
-    p.add_argument("--chunk-kib", type=int, default=RecordConfig.chunk_kib, metavar="KIB", help="uncompressed chunk size")
-    p.add_argument(
-        "--min-free-mib", type=float, default=RecordConfig.min_free_mib, metavar="MIB", help="free disk needed to start"
-    )
-    p.add_argument("--quiet", action="store_true", help="no start and summary lines")
-    add_zenoh_args(p)
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

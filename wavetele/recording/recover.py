@@ -1,9 +1,6 @@
 """``wavetele recover BROKEN.mcap -o FIXED.mcap``: rebuild a valid, indexed file from an unfinished one.
 
-A recorder killed with SIGKILL (or stopped by a full disk) leaves no summary, index or
-footer, and usually a half-written last chunk. Every record before the break is read back
-(chunk CRCs checked) and written to a new file with its summary, so all messages up to the
-recorder's last flush (about one second before the kill) are kept. The original is not changed.
+The command's description (its ``--help``) and flags: ``recover_args``.
 """
 
 from __future__ import annotations
@@ -22,7 +19,7 @@ from wavetele.common.config import ConfigError
 from wavetele.recording.layout import suffix_of
 from wavetele.recording.mcap_file import SalvageReport, salvage
 
-__all__ = ["RecoverResult", "recover", "register"]
+__all__ = ["RecoverResult", "recover"]
 
 
 @dataclass
@@ -94,13 +91,6 @@ def recover(src: str | Path, dst: str | Path, *, chunk_size: int = 1024 * 1024) 
                                          "messages": str(result.messages), "recovered_ns": str(time.time_ns())})  # fmt: skip
         writer.finish()
     return result
-
-
-def register(sub) -> None:
-    p = sub.add_parser("recover", help="rebuild a valid MCAP file from one whose recorder was killed", description=__doc__)
-    p.add_argument("file", type=Path, help="the unfinished MCAP file (left unchanged)")
-    p.add_argument("-o", "--out", type=Path, help="the rebuilt file (default: <file>-fixed.mcap)")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

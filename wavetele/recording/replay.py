@@ -1,23 +1,6 @@
 """``wavetele replay FILE``: publish recorded samples onto Zenoh again, with their original spacing.
 
-Samples go out in log-time order (when the recorder received them) or publish-time order
-(when their senders stamped them: ``--order publish``), at ``--rate`` × real time, each
-at an absolute deadline (sleep until ~200 µs before, then spin: lateness never accumulates).
-``--remap wavetele/run1/=wavetele/replay1/`` rewrites key prefixes so a replay never mixes
-with live traffic; without it samples go out on their recorded keys (to drive a live
-process). The recorder's own ``meta/record`` and an earlier replay's ``meta/replay`` are not
-replayed; liveliness records (``alive/*``) only with ``--tokens``, which declares and
-undeclares the recorded tokens at their times (a live slave only follows a master whose
-token it sees). Wave keys use the control publisher
-(real-time priority), everything else the data publisher.
-
-``--start-paused`` declares every publisher, then waits for Enter (on a terminal) or a
-SIGUSR1 (``kill -USR1 <pid>``, the pid is printed) before the first sample. The closing
-report gives the achieved rate and the timing error (actual − deadline) p50/p99/max.
-
-At the end, before its session closes (which would drop what still waits to be sent), the
-replay publishes a final ``meta/replay`` record into each session it replayed into and waits
-until that session's recorders confirm it (``wavetele.kit.record_barrier``; ``recorded`` in the report).
+The command's description (its ``--help``) and flags: ``replay_args``.
 """
 
 from __future__ import annotations
@@ -40,11 +23,11 @@ from wavetele.common.keys import SessionKeys
 from wavetele.kit.pacing import Clock, Pacer
 from wavetele.kit.record_barrier import RECORD_WAIT_S, wait_until_recorded
 from wavetele.kit.shutdown import GracefulStop
-from wavetele.kit.zenoh_session import add_zenoh_args, declare_data_publisher, declare_wave_publisher, open_session, zenoh_config
+from wavetele.kit.zenoh_session import declare_data_publisher, declare_wave_publisher, open_session, zenoh_config
 from wavetele.recording.layout import kind_of, session_of
 from wavetele.recording.reader import Recording, select_topics
 
-__all__ = ["ReplayConfig", "ReplayReport", "load_schedule", "register", "remap_key", "run"]
+__all__ = ["ReplayConfig", "ReplayReport", "load_schedule", "remap_key", "run"]
 
 NEVER_REPLAYED = ("meta/record", "meta/replay")  # the recorder's and an earlier replay's own meta
 TOKENS = ("alive/*",)  # liveliness records: replayed as tokens with --tokens
@@ -248,28 +231,6 @@ def _wait_for_recorders(zs: zenoh.Session, keys: list[str]) -> str:
         outcomes.append(f"{name} {wait_until_recorded(zs, session_keys, pub, meta, timeout_s=RECORD_WAIT_S)}")
         pub.undeclare()
     return ", ".join(outcomes) or "no session"
-
-
-def register(sub) -> None:
-    p = sub.add_parser("replay", help="publish a recording onto Zenoh again with its original timing", description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    p.add_argument("file", type=Path, help="an MCAP recording")
-    p.add_argument("--order", choices=("log", "publish"), default="log", help="pace by receive (log) or sender (publish) times")
-    p.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1 = real time)")
-    p.add_argument("--start", type=float, default=0.0, metavar="S", help="skip the first S seconds of the recording")
-    p.add_argument("--duration", type=float, metavar="S", help="replay S seconds of the recording")
-    p.add_argument("--loop", action="store_true", help="start over at the end, until stopped")
-    p.add_argument("--keys", action="append", default=[], metavar="GLOB", help="only keys matching GLOB (repeatable)")
-    p.add_argument("--exclude", action="append", default=[], metavar="GLOB", help="not keys matching GLOB (repeatable)")
-    p.add_argument("--remap", action="append", default=[], metavar="FROM=TO", help="key prefix remap (repeatable)")
-    p.add_argument("--tokens", action="store_true", help="recreate the recorded liveliness tokens (alive/*) at their times")
-    p.add_argument("--start-paused", action="store_true", help="wait for Enter or SIGUSR1 before the first sample")
-    p.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
-                   help="wait up to S seconds for a subscriber on every key before starting")  # fmt: skip
-    p.add_argument("--report", type=Path, metavar="FILE", help="also write the closing report as JSON")
-    p.add_argument("--quiet", action="store_true", help="only the closing report")
-    add_zenoh_args(p)
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -1,4 +1,4 @@
-"""``wavetele sim``: run a scenario in the deterministic lockstep simulator."""
+"""``wavetele sim``: run a scenario in the deterministic lockstep simulator (its flags: ``command_args``)."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ from pathlib import Path
 
 from wavetele.analysis.runfiles import headline_json, write_outputs
 from wavetele.common.config import ConfigError, parse_assignment, replace_path
-from wavetele.common.scenario import MODES, Scenario, load_scenario
+from wavetele.common.scenario import Scenario, load_scenario
 from wavetele.kit.progress import Progress
 from wavetele.sim.lockstep import simulate
 
-__all__ = ["add_scenario_args", "apply_overrides", "register", "scenario_from_args"]
+__all__ = ["apply_overrides", "run_cli", "scenario_from_args"]
 
 
 def apply_overrides(sc: Scenario, assignments: list[str]) -> Scenario:
@@ -22,16 +22,6 @@ def apply_overrides(sc: Scenario, assignments: list[str]) -> Scenario:
         key, value = parse_assignment(item)
         sc = replace_path(sc, key, value, source="--set")
     return sc
-
-
-def add_scenario_args(p: argparse.ArgumentParser, *, default: str | None = None) -> None:
-    if default is None:
-        p.add_argument("scenario", help="scenario TOML file, or a shipped scenario name (see 'wavetele scenario list')")
-    else:
-        p.add_argument("scenario", nargs="?", default=default, help=f"scenario TOML file or shipped name (default: {default})")
-    p.add_argument("--mode", choices=MODES, help="override control.mode")
-    p.add_argument("--duration", type=float, metavar="S", help="override run.duration_s")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override any scenario key (repeatable)")
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -43,14 +33,6 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
             raise ConfigError("--duration", "", f"{args.duration} must be positive")
         sc = replace(sc, run=replace(sc.run, duration_s=args.duration))
     return apply_overrides(sc, args.set)
-
-
-def register(sub) -> None:
-    p = sub.add_parser("sim", help="run a scenario in the deterministic lockstep simulator", description=__doc__)
-    add_scenario_args(p)
-    p.add_argument("--out", type=Path, help="output folder (default: out/sim-<name>-<mode>)")
-    p.add_argument("--quiet", action="store_true", help="no progress line")
-    p.set_defaults(func=run_cli)
 
 
 def run_cli(args: argparse.Namespace) -> int:

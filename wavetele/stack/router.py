@@ -1,8 +1,6 @@
 """``wavetele router``: a Zenoh router in a Python process, where a topology needs one.
 
-No ``zenohd`` binary is installable here, but the Python library opens a session in
-router mode, which relays between peers and clients that cannot reach each other
-directly (e.g. across machines, or clients behind one host).
+The command's description (its ``--help``) and flags: ``router_args``.
 """
 
 from __future__ import annotations
@@ -11,15 +9,9 @@ import argparse
 import sys
 
 from wavetele.kit.shutdown import GracefulStop
-from wavetele.kit.zenoh_session import add_zenoh_args, open_session, zenoh_config
+from wavetele.kit.zenoh_session import open_session, zenoh_config
 
-__all__ = ["register"]
-
-
-def register(sub) -> None:
-    p = sub.add_parser("router", help="run a Zenoh router (relays between peers and clients)", description=__doc__)
-    add_zenoh_args(p, listens_on_rendezvous=True)
-    p.set_defaults(func=main)
+__all__ = ["main"]
 
 
 def main(args: argparse.Namespace) -> int:

@@ -1,11 +1,6 @@
 """``wavetele study``: run a grid of scenarios in the lockstep simulator, then write a report of tables and figures.
 
-SPEC is a study spec (TOML; format in ``wavetele/study_spec.py``) or a shipped one by name:
-``modes``, ``stability-map``, ``delay-rate``, ``estimators``, ``loss``, ``loss-bursts``, or ``all``
-(every one). Each run's result is stored under ``OUT/runs/<key>/``, so an interrupted or
-repeated study simulates only what is missing; ``OUT/report.md`` (with its PNGs),
-``OUT/headline.md`` and ``OUT/results.json`` are rewritten every time. ``--quick`` runs each
-spec's small variant.
+The command's description (its ``--help``) and flags: ``command_args``.
 """
 
 from __future__ import annotations
@@ -28,7 +23,7 @@ from wavetele.study.results import StudyResult
 from wavetele.study.runs import Outcome, run_all, stored_record
 from wavetele.study.spec import Study, load_studies
 
-__all__ = ["StudyConfig", "StudySummary", "register", "run_study"]
+__all__ = ["StudyConfig", "StudySummary", "run_study"]
 
 SIM_SPEED_X = 20.0  # lockstep simulation speed per core (measured: 19–24× real time at 1 kHz)
 
@@ -139,21 +134,6 @@ def _write_report(cfg: StudyConfig, results: list[StudyResult], outcome: Outcome
 def _anchor(title: str) -> str:
     """GitHub's heading anchor: lower case, spaces to dashes, punctuation dropped."""
     return "".join(ch for ch in title.lower().replace(" ", "-") if ch.isalnum() or ch in "-_")
-
-
-def register(sub) -> None:
-    p = sub.add_parser("study", help="run a grid of scenarios and write a report (tables, maps, figures)", description=__doc__)
-    p.add_argument("specs", nargs="+", metavar="SPEC", help="study spec file or shipped name (modes, stability-map, …, all)")
-    p.add_argument("--out", type=Path, default=Path("out/study"), help="study folder (default: out/study)")
-    p.add_argument("--quick", action="store_true", help="each spec's small [quick] variant (tests, smoke runs)")
-    p.add_argument(
-        "--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario key in every run (over the grid)"
-    )
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel simulations (default: all cores)")
-    p.add_argument("--rerun", action="store_true", help="simulate every run again, even those already stored")
-    p.add_argument("--dry-run", action="store_true", help="only plan: print the runs per spec, stored and to simulate")
-    p.add_argument("--quiet", action="store_true", help="no progress line")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

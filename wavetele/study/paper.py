@@ -1,16 +1,12 @@
 """``wavetele paper``: reproduce the paper's Fig. 2–7 and 9 and set its claims beside our numbers.
 
-Every figure runs a shipped scenario (``common/scenarios/paper-fig*.toml``: one plant for
-all figures, only mode and delay differ) in the lockstep simulator; Fig. 5 is a channel-only
-experiment (a sine through the network model). ``paper.md`` lists, per figure, the paper's
-claim, the measured numbers, the objective criterion used and whether they agree.
+The command's description (its ``--help``) and flags: ``paper_args``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -26,7 +22,7 @@ from wavetele.kit.progress import Progress
 from wavetele.sim.command import apply_overrides
 from wavetele.sim.lockstep import simulate
 
-__all__ = ["COMPARISON", "FIGURES", "channel_distortion", "register", "run_paper"]
+__all__ = ["COMPARISON", "FIGURES", "channel_distortion", "run_paper"]
 
 AMPLITUDE_M = 0.1  # the square reference's step
 TRACK_TOLERANCE = 0.2  # "tracks": delay-aligned RMSE ≤ 20 % of the step
@@ -370,14 +366,6 @@ def _explain(number: str, aspect: str, m: dict) -> str:
             "reference. The slave follows every move (see the figure), but not 'perfectly'."
         )
     return "See the metrics above and the figure's metrics.json."
-
-
-def register(sub) -> None:
-    p = sub.add_parser("paper", help="reproduce the paper's figures and write paper.md", description=__doc__)
-    p.add_argument("--out", type=Path, default=Path("out/paper"), help="output folder (default: out/paper)")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel simulations (default: all cores)")
-    p.add_argument("--quiet", action="store_true")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -1,19 +1,6 @@
 """``wavetele tune-sigma``: measure, per delay level and trend, the σ that minimises tracking error.
 
-For each delay level L and trend, the wave-integral mode with a fixed σ runs on a delay
-that changes only in that direction, for every σ of the grid:
-
-* rising  — a sawtooth around L: instantaneous rises of 2A every P seconds, slow linear falls
-  (ramps leave Δ almost untouched — measured — so only the jumps matter);
-* falling — its mirror image: slow rises, instantaneous drops;
-* steady  — a constant L with Bernoulli loss (Δ then comes only from lost packets).
-
-The σ with the smallest delay-aligned tracking RMSE wins among the runs that stay stable and
-passive (a correction that makes the channel generate more than 0.01 J is disqualified:
-eq. 19 injects wave energy, and too strong a σ turns the channel active); errors within 1 %
-of the best are a tie, see :func:`choose_sigma`. The table of winners is the
-schedule ``wave-integral-id`` interpolates (by identified delay) and picks a row from (by
-the sign of the identified delay's trend). Runs in parallel over the machine's cores.
+The command's description (its ``--help``) and flags: ``tune_sigma_args``.
 """
 
 from __future__ import annotations
@@ -21,12 +8,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
-from pathlib import Path
 
 from wavetele.common.metrics import compute_metrics
 from wavetele.common.scenario import Scenario, load_scenario
@@ -34,8 +19,9 @@ from wavetele.common.sigma import SigmaSchedule
 from wavetele.kit.progress import Progress
 from wavetele.sim.command import apply_overrides
 from wavetele.sim.lockstep import simulate
+from wavetele.study.tune_sigma_args import BASE, DURATION_S
 
-__all__ = ["TuneSpec", "delay_profile", "register", "tune"]
+__all__ = ["TuneSpec", "delay_profile", "tune"]
 
 TRENDS = ("rising", "falling", "steady")
 TIE = 0.01
@@ -44,10 +30,10 @@ PASSIVITY_TOLERANCE_J = 0.01  # eq. 19's correction must not turn the channel in
 
 @dataclass(frozen=True)
 class TuneSpec:
-    base: str = "paper-fig9"
+    base: str = BASE
     levels_s: tuple[float, ...] = (0.5, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)
     sigmas: tuple[float, ...] = (-20.0, -10.0, -5.0, -2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 5.0)
-    duration_s: float = 40.0
+    duration_s: float = DURATION_S
     jump_fraction: float = 0.1  # A = fraction × L (at most 0.5 s)
     period_s: float = 7.0
     loss: float = 0.05
@@ -140,18 +126,6 @@ def choose_sigma(results: list[tuple[float, str, float, float]], level: float, t
         return sum(e / floor[t] if math.isfinite(floor[t]) else 1.0 for t, s, e in at_level if s == sigma) / len(TRENDS)
 
     return min(tied, key=lambda sg: (round(spread(sg), 6), abs(sg)))
-
-
-def register(sub) -> None:
-    p = sub.add_parser("tune-sigma", help="sweep σ per delay level and trend; write the σ schedule", description=__doc__)
-    p.add_argument("--base", default=TuneSpec.base, help="scenario whose plant and gains are used (default: paper-fig9)")
-    p.add_argument("--levels", type=float, nargs="+", metavar="S", help="delay levels in seconds")
-    p.add_argument("--sigmas", type=float, nargs="+", metavar="σ", help="σ grid")
-    p.add_argument("--duration", type=float, default=TuneSpec.duration_s, metavar="S", help="length of each run")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel processes (default: all cores)")
-    p.add_argument("-o", "--out", type=Path, default=Path("out/sigma_schedule.json"), help="schedule JSON to write")
-    p.add_argument("--quiet", action="store_true")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

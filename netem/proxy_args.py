@@ -1,0 +1,70 @@
+"""``wavetele netem``: the network-impairment proxy between each direction's sent and recv keys.
+
+Every packet on a source key goes through its direction's link model and leaves, byte for
+byte, on the target key at its due time; one truth record per packet copy goes to
+``netem/truth``. The configuration can be read and changed while running through the
+``netem/control`` queryable (``--get-config``, ``--set JSON``).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from wavetele.kit.lazy import LazyCommand
+from wavetele.kit.zenoh_args import add_zenoh_args
+
+__all__ = ["POLL_US", "SPIN_US", "SWITCH_INTERVAL_US", "register"]
+
+# The release thread is the only busy Python thread; the once-a-second report and the control
+# queryable can hold the GIL against it for this long at a time (Python's default: 5 ms).
+SWITCH_INTERVAL_US = 100.0
+SPIN_US = 300.0  # measured: 200 µs left idle p99 at 230–420 µs (wake-ups later than the spin), 300 µs gave 100–250
+POLL_US = 200.0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("netem", help="network-impairment proxy between the sent and recv keys", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--scenario", metavar="FILE", help="take the [network] table of this scenario (file or shipped name)")
+    src.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="a TOML file whose top level is a network config (seed, [forward], [backward])",
+    )
+    p.add_argument("--seed", type=int, help="override the seed of every random stream")
+    p.add_argument("--pair", action="append", metavar="DIR:FROM=TO",
+                   help="route key FROM through direction DIR (forward|backward) to key TO, repeatable; replaces the default "
+                        "forward:<base>/m2s/sent=<base>/m2s/recv and backward:<base>/s2m/sent=<base>/s2m/recv")  # fmt: skip
+    p.add_argument(
+        "--epoch-ns",
+        type=int,
+        metavar="N",
+        help="wall-clock time (time.time_ns()) of t = 0 of the delay profiles (default: start)",
+    )
+    p.add_argument(
+        "--max-bytes", type=int, default=65536, metavar="N", help="drop larger payloads (fate too-large; default: 65536)"
+    )
+    p.add_argument(
+        "--drain",
+        action="store_true",
+        help="at stop, release in-flight packets at their due time (default: drop them, fate shutdown)",
+    )
+    p.add_argument(
+        "--spin-us", type=float, default=SPIN_US, metavar="US", help=f"spin this long before each due time (default: {SPIN_US:g})"
+    )
+    p.add_argument("--poll-us", type=float, default=POLL_US, metavar="US",
+                   help=f"take arrivals from Zenoh at least this often (default: {POLL_US:g})")  # fmt: skip
+    p.add_argument("--switch-interval-us", type=float, default=SWITCH_INTERVAL_US, metavar="US",
+                   help=f"Python's GIL switch interval while running (default: {SWITCH_INTERVAL_US:g})")  # fmt: skip
+    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                   help="run the release thread SCHED_FIFO at priority N (1-99; needs root or CAP_SYS_NICE; default: 0, off)")  # fmt: skip
+    client = p.add_argument_group("client (talk to a running proxy instead of being one)").add_mutually_exclusive_group()
+    client.add_argument("--get-config", action="store_true", help="print the running proxy's configuration as JSON")
+    client.add_argument(
+        "--set", metavar="JSON", help='apply a partial update, e.g. \'{"forward": {"loss": {"kind": "bernoulli", "p": 0.1}}}\''
+    )
+    add_zenoh_args(p)
+    p.set_defaults(func=LazyCommand("wavetele.netem.proxy:run_cli"))

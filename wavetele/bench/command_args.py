@@ -1,0 +1,31 @@
+"""``wavetele bench``: the performance claims, measured side by side in one run.
+
+Prints a table per section and writes everything to JSON. Medians of repeated blocks;
+this machine is shared and noisy, so compare ratios within one run, not across runs.
+
+Sections: ``id`` (delay-identification cost per tick: recursive O(L) update vs a full
+re-correlation vs FFT), ``sim`` (simulator speed as a multiple of real time), ``loops``
+(master and slave loop lateness at 1 kHz with netem and the recorder running, and the same
+without the recorder), ``latency`` (one-way latency through the stack vs raw Zenoh),
+``netem`` (release lateness and model cost), ``writer`` (the recorder's MCAP writer vs
+mcap's), ``recorder`` (throughput limit, CPU per message), ``replay`` (timing error).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from wavetele.kit.lazy import LazyCommand
+
+__all__ = ["SECTIONS", "register"]
+
+SECTIONS = ("id", "sim", "loops", "latency", "netem", "writer", "recorder", "replay")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="measure the performance claims; print tables and write JSON", description=__doc__)
+    p.add_argument("--only", nargs="+", choices=SECTIONS, help="run only these sections")
+    p.add_argument("--skip", nargs="+", choices=SECTIONS, default=[], help="skip these sections")
+    p.add_argument("--seconds", type=float, default=20.0, help="length of each real-time measurement (default 20)")
+    p.add_argument("-o", "--out", type=Path, default=Path("out/bench.json"), help="JSON file to write")
+    p.set_defaults(func=LazyCommand("wavetele.bench.command:main"))

@@ -1,0 +1,46 @@
+"""``wavetele record``: write every sample of a session to MCAP, from a process of its own.
+
+A separate process because writing from inside a 1 kHz loop stalled it by milliseconds
+through the GIL (NOTES). The Zenoh callback only timestamps and copies into a bounded ring
+allocated at start (``wavetele.recording.sample_ring``; overflow is counted, never blocks Zenoh); one
+writer thread turns samples into MCAP messages (see ``wavetele.recording.layout``) and flushes about
+once a second, which also closes the zstd chunk in progress, so a SIGKILL loses at most the last
+second (``wavetele recover``).
+The first ``meta/<role>`` of each process becomes an MCAP metadata record, the master's
+scenario an attachment; liveliness changes are recorded as ``alive/<role>`` messages.
+
+Readiness: the liveliness token ``alive/record`` appears once the subscriber is declared.
+Live status: a query on ``wavetele/<session>/record/status`` returns JSON counters.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from wavetele.kit.lazy import LazyCommand
+from wavetele.kit.zenoh_args import add_zenoh_args
+
+__all__ = ["CHUNK_KIB", "FLUSH_S", "MIN_FREE_MIB", "QUEUE_MIB", "register"]
+
+# the defaults of RecordConfig (what each one means: there)
+QUEUE_MIB = 32.0
+FLUSH_S = 1.0
+CHUNK_KIB = 4096
+MIN_FREE_MIB = 64.0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("record", help="record every sample of a session to an MCAP file", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p.add_argument("--out", type=Path, help="MCAP file to write (default: recordings/<session>-<time>.mcap)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: at SIGINT/SIGTERM)")
+    p.add_argument("--queue-mib", type=float, default=QUEUE_MIB, metavar="MIB",
+                   help=f"ring of samples waiting for the writer; more are dropped and counted (default {QUEUE_MIB:g})")  # fmt: skip
+    p.add_argument("--flush-s", type=float, default=FLUSH_S, metavar="S", help="flush period (what a kill loses)")
+    p.add_argument("--chunk-kib", type=int, default=CHUNK_KIB, metavar="KIB", help="uncompressed chunk size")
+    p.add_argument("--min-free-mib", type=float, default=MIN_FREE_MIB, metavar="MIB", help="free disk needed to start")
+    p.add_argument("--quiet", action="store_true", help="no start and summary lines")
+    add_zenoh_args(p)
+    p.set_defaults(func=LazyCommand("wavetele.recording.recorder:main"))

@@ -1,0 +1,33 @@
+"""``wavetele study``: run a grid of scenarios in the lockstep simulator, then write a report of tables and figures.
+
+SPEC is a study spec (TOML; format in ``wavetele/study_spec.py``) or a shipped one by name:
+``modes``, ``stability-map``, ``delay-rate``, ``estimators``, ``loss``, ``loss-bursts``, or ``all``
+(every one). Each run's result is stored under ``OUT/runs/<key>/``, so an interrupted or
+repeated study simulates only what is missing; ``OUT/report.md`` (with its PNGs),
+``OUT/headline.md`` and ``OUT/results.json`` are rewritten every time. ``--quick`` runs each
+spec's small variant.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from wavetele.kit.lazy import LazyCommand
+
+__all__ = ["register"]
+
+
+def register(sub) -> None:
+    p = sub.add_parser("study", help="run a grid of scenarios and write a report (tables, maps, figures)", description=__doc__)
+    p.add_argument("specs", nargs="+", metavar="SPEC", help="study spec file or shipped name (modes, stability-map, …, all)")
+    p.add_argument("--out", type=Path, default=Path("out/study"), help="study folder (default: out/study)")
+    p.add_argument("--quick", action="store_true", help="each spec's small [quick] variant (tests, smoke runs)")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario key in every run (over the grid)"
+    )
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel simulations (default: all cores)")
+    p.add_argument("--rerun", action="store_true", help="simulate every run again, even those already stored")
+    p.add_argument("--dry-run", action="store_true", help="only plan: print the runs per spec, stored and to simulate")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=LazyCommand("wavetele.study.command:main"))

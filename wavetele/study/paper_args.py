@@ -1,0 +1,24 @@
+"""``wavetele paper``: reproduce the paper's Fig. 2–7 and 9 and set its claims beside our numbers.
+
+Every figure runs a shipped scenario (``common/scenarios/paper-fig*.toml``: one plant for
+all figures, only mode and delay differ) in the lockstep simulator; Fig. 5 is a channel-only
+experiment (a sine through the network model). ``paper.md`` lists, per figure, the paper's
+claim, the measured numbers, the objective criterion used and whether they agree.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from wavetele.kit.lazy import LazyCommand
+
+__all__ = ["register"]
+
+
+def register(sub) -> None:
+    p = sub.add_parser("paper", help="reproduce the paper's figures and write paper.md", description=__doc__)
+    p.add_argument("--out", type=Path, default=Path("out/paper"), help="output folder (default: out/paper)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel simulations (default: all cores)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=LazyCommand("wavetele.study.paper:main"))
