@@ -4,7 +4,7 @@
     python3 tasks.py run    # create .venv, install, run the main job (three processes + recorder)
     python3 tasks.py test   # create .venv, install with test extras, lint, run the whole test suite
     python3 tasks.py paper  # reproduce the paper's figures into docs/paper
-    python3 tasks.py study  # run every shipped study into docs/study (about 15 min on 2 cores)
+    python3 tasks.py study  # run every shipped study into docs/study
 
 Extra arguments after the task are passed on (to ``wavetele run`` or to pytest).
 """

@@ -1,4 +1,4 @@
-"""``wavetele info FILE``: what a recording holds, like ``mcap info`` (which is not installable here).
+"""``wavetele info FILE``: what a recording holds, like ``mcap info``.
 
 The command's description (its ``--help``) and flags: ``info_args``.
 """

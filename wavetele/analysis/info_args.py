@@ -1,4 +1,4 @@
-"""``wavetele info FILE``: what a recording holds, like ``mcap info`` (which is not installable here).
+"""``wavetele info FILE``: what a recording holds, like ``mcap info``.
 
 Channels with message counts, rates and time spans; per wave key the sequence-number gaps
 (packets never seen), duplicates and reorderings, counted per sender incarnation; metadata

@@ -1,7 +1,7 @@
 """``wavetele bench``: the performance claims, measured side by side in one run.
 
 Prints a table per section and writes everything to JSON. Medians of repeated blocks;
-this machine is shared and noisy, so compare ratios within one run, not across runs.
+timings vary with the machine's load, so compare ratios within one run, not across runs.
 
 Sections: ``id`` (delay-identification cost per tick: recursive O(L) update vs a full
 re-correlation vs FFT), ``sim`` (simulator speed as a multiple of real time), ``loops``

@@ -1,8 +1,8 @@
 """``wavetele router``: a Zenoh router in a Python process, where a topology needs one.
 
-No ``zenohd`` binary is installable here, but the Python library opens a session in
-router mode, which relays between peers and clients that cannot reach each other
-directly (e.g. across machines, or clients behind one host).
+It needs no ``zenohd`` binary: the Python library opens a session in router mode, which
+relays between peers and clients that cannot reach each other directly (e.g. across
+machines, or clients behind one host).
 """
 
 from __future__ import annotations
