@@ -38,6 +38,9 @@ def ensure_env(extras: str) -> None:
     deps = ROOT / "pyproject.toml"
     if not stamp.exists() or stamp.stat().st_mtime < deps.stat().st_mtime:
         sh(PY, "-m", "pip", "install", "--quiet", "--upgrade", "pip")
+        # setuptools' default (lenient) editable mode, on purpose: `editable_mode=strict` sees no module added after
+        # the install and, run from the checkout, lets ./wavetele (which has no common/) shadow its tree;
+        # `editable_mode=compat` cannot map common/ to wavetele.common at all and is deprecated
         sh(PY, "-m", "pip", "install", "--quiet", "-e", f".[{extras}]" if extras else ".")
         stamp.touch()
 
