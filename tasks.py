@@ -4,7 +4,7 @@
     python3 tasks.py run    # create .venv, install, run the main job (three processes + recorder)
     python3 tasks.py test   # create .venv, install with test extras, lint, run the whole test suite
     python3 tasks.py paper  # reproduce the paper's figures into docs/paper
-    python3 tasks.py study  # run every shipped study into docs/study (about 15 min on 2 cores)
+    python3 tasks.py study  # run every shipped study into docs/study
 
 Extra arguments after the task are passed on (to ``wavetele run`` or to pytest).
 """
@@ -38,6 +38,9 @@ def ensure_env(extras: str) -> None:
     deps = ROOT / "pyproject.toml"
     if not stamp.exists() or stamp.stat().st_mtime < deps.stat().st_mtime:
         sh(PY, "-m", "pip", "install", "--quiet", "--upgrade", "pip")
+        # setuptools' default (lenient) editable mode, on purpose: `editable_mode=strict` sees no module added after
+        # the install and, run from the checkout, lets ./wavetele (which has no common/) shadow its tree;
+        # `editable_mode=compat` cannot map common/ to wavetele.common at all and is deprecated
         sh(PY, "-m", "pip", "install", "--quiet", "-e", f".[{extras}]" if extras else ".")
         stamp.touch()
 

@@ -743,7 +743,7 @@ def _table_main(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from wavetele.kit.zenoh_session import add_zenoh_args
+    from wavetele.kit.zenoh_args import add_zenoh_args
 
     p = argparse.ArgumentParser(prog="python -m wavetele.bench.floor", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
