@@ -7,13 +7,14 @@ keys and bad values fail with the file, the key, the value and what is allowed.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from wavetele.common.config import ConfigError, load, param, read_toml, reference_rows, to_dict
+from wavetele.common.config import ConfigError, load, param, parse_assignment, read_toml, reference_rows, replace_path, to_dict
 from wavetele.common.identification import IdentificationConfig
 from wavetele.common.modes import MODES
 from wavetele.common.network.config import NetworkConfig
@@ -31,8 +32,11 @@ __all__ = [
     "Scenario",
     "SlaveSection",
     "StabilitySection",
+    "apply_overrides",
     "load_scenario",
     "reference_table",
+    "scenario_from_args",
+    "scenario_path",
     "shipped_path",
     "shipped_scenarios",
 ]
@@ -226,6 +230,45 @@ def _resolve_paths(node: object, base: Path) -> None:
     elif isinstance(node, list):
         for v in node:
             _resolve_paths(v, base)
+
+
+def scenario_path(name_or_path: str | Path) -> Path:
+    """A scenario file, or the shipped scenario of that name (e.g. ``paper-fig9``)."""
+    p = Path(name_or_path)
+    return shipped_path(str(name_or_path)) if not p.exists() and not p.suffix else p
+
+
+def apply_overrides(sc: Scenario, assignments: Iterable[str]) -> Scenario:
+    """Apply ``key.path=value`` overrides; the value is parsed as TOML (numbers, strings, tables)."""
+    for item in assignments:
+        key, value = parse_assignment(item)
+        sc = replace_path(sc, key, value, source="--set")
+    return sc
+
+
+def scenario_from_args(
+    name_or_path: str | Path,
+    *,
+    mode: str | None = None,
+    duration_s: float | None = None,
+    overrides: Iterable[str] = (),
+    rate_hz: float | None = None,
+    zero_duration_ok: bool = False,
+) -> Scenario:
+    """The scenario a command line asks for, the one path of every command: the file or shipped name, then
+    ``--mode``, ``--duration`` (positive; 0 too where it means "until stopped"), ``--set`` and ``--rate-hz``."""
+    sc = load_scenario(scenario_path(name_or_path))
+    if mode:
+        sc = sc.with_mode(mode)
+    if duration_s is not None:
+        if duration_s < 0 or (duration_s == 0 and not zero_duration_ok):
+            raise ConfigError("--duration", str(duration_s), "must be ≥ 0" if zero_duration_ok else "must be positive")
+        if duration_s > 0:
+            sc = replace(sc, run=replace(sc.run, duration_s=duration_s))
+    sc = apply_overrides(sc, overrides)
+    if rate_hz is not None:
+        sc = apply_overrides(sc, [f"run.rate_hz={rate_hz}"])
+    return sc
 
 
 def shipped_path(name: str) -> Path:

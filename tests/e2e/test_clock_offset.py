@@ -7,12 +7,11 @@ import json
 import numpy as np
 import pytest
 from faults.runs import run_with_actions
-from wavetele.common.scenario import load_scenario
+from wavetele.common.scenario import apply_overrides, load_scenario
 
 from wavetele.kit.tomlout import dumps
 from wavetele.recording.reader import Recording
 from wavetele.recording.series import station_table, truth_table
-from wavetele.sim.command import apply_overrides
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(180)]
 

@@ -11,9 +11,8 @@ import functools
 import numpy as np
 import pytest
 from wavetele.common.metrics import compute_metrics
-from wavetele.common.scenario import load_scenario
+from wavetele.common.scenario import apply_overrides, load_scenario
 
-from wavetele.sim.command import apply_overrides
 from wavetele.sim.lockstep import simulate
 from wavetele.study.paper import channel_distortion
 

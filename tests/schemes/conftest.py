@@ -11,9 +11,7 @@ import numpy as np
 import pytest
 from wavetele.common.packets import SequenceGate, WavePacket
 from wavetele.common.receiver import ReceivePort
-from wavetele.common.scenario import Scenario, load_scenario
-
-from wavetele.sim.command import apply_overrides
+from wavetele.common.scenario import Scenario, apply_overrides, load_scenario
 
 DT = 0.001
 

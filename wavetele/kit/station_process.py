@@ -26,7 +26,7 @@ import random
 import socket
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import msgpack
@@ -37,7 +37,7 @@ from wavetele import __version__
 from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
 from wavetele.common.packets import M2S, S2M, decode, encode
-from wavetele.common.scenario import Scenario, load_scenario, shipped_path
+from wavetele.common.scenario import Scenario, scenario_from_args, scenario_path
 from wavetele.common.stations import MasterStation, SlaveStation, expand_fields
 from wavetele.common.telemetry import telemetry_names
 from wavetele.kit.clocksync import ClockResponder, ClockSync
@@ -54,7 +54,6 @@ from wavetele.kit.zenoh_session import (
     declare_wave_publisher,
     open_session,
 )
-from wavetele.sim.command import apply_overrides
 
 __all__ = [
     "MASTER",
@@ -90,23 +89,15 @@ class StationProcessConfig:
 
 
 def config_from_args(args: argparse.Namespace, role: str) -> StationProcessConfig:
-    path = Path(args.scenario)
-    if not path.exists() and not path.suffix:
-        path = shipped_path(args.scenario)
-    sc = load_scenario(path)
-    if args.mode:
-        sc = sc.with_mode(args.mode)
-    sc = apply_overrides(sc, args.set)
-    if args.rate_hz is not None:
-        sc = apply_overrides(sc, [f"run.rate_hz={args.rate_hz}"])
-    duration = sc.run.duration_s if args.duration is None else args.duration
-    if duration < 0:
-        raise ConfigError("--duration", str(duration), "must be ≥ 0")
+    path = scenario_path(args.scenario)
+    sc = scenario_from_args(path, mode=args.mode, duration_s=args.duration, overrides=args.set, rate_hz=args.rate_hz,
+                            zero_duration_ok=True)  # fmt: skip
+    duration = sc.run.duration_s if args.duration is None else args.duration  # 0: until stopped
     if args.telemetry_every < 1:
         raise ConfigError("--telemetry-every", str(args.telemetry_every), "must be ≥ 1")
     return StationProcessConfig(
         role=role,
-        scenario=replace(sc, run=replace(sc.run, duration_s=duration or sc.run.duration_s)),
+        scenario=sc,
         scenario_toml=path.read_text(encoding="utf-8"),
         session=args.session,
         duration_s=duration or None,

@@ -15,7 +15,7 @@ import socket
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import msgpack
@@ -25,12 +25,11 @@ from zenoh.handlers import RingChannel
 from wavetele.analysis.runfiles import headline_json, json_safe
 from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
-from wavetele.common.scenario import Scenario, load_scenario, shipped_path
+from wavetele.common.scenario import Scenario, scenario_from_args, scenario_path
 from wavetele.kit.cpu import CpuMeter
 from wavetele.kit.progress import Progress
 from wavetele.kit.shutdown import GracefulStop
 from wavetele.kit.tomlout import dumps
-from wavetele.sim.command import apply_overrides
 
 __all__ = ["RunConfig", "free_port", "run"]
 
@@ -382,17 +381,8 @@ def _analyse(cfg: RunConfig, failed: list[str]) -> dict:
 
 
 def main(args: argparse.Namespace) -> int:
-    path = Path(args.scenario)
-    if not path.exists() and not path.suffix:
-        path = shipped_path(args.scenario)
-    sc = load_scenario(path)
-    if args.mode:
-        sc = sc.with_mode(args.mode)
-    if args.duration is not None:
-        if args.duration <= 0:
-            raise ConfigError("--duration", str(args.duration), "must be positive")
-        sc = replace(sc, run=replace(sc.run, duration_s=args.duration))
-    sc = apply_overrides(sc, args.set)
+    path = scenario_path(args.scenario)
+    sc = scenario_from_args(path, mode=args.mode, duration_s=args.duration, overrides=args.set)
     check_startable(sc)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = args.out or Path("recordings") / f"run-{sc.run.name}-{stamp}"

@@ -17,9 +17,8 @@ import numpy as np
 from wavetele.analysis import plots
 from wavetele.analysis.runfiles import json_safe, write_outputs
 from wavetele.common.network.link import LinkModel
-from wavetele.common.scenario import load_scenario
+from wavetele.common.scenario import apply_overrides, load_scenario
 from wavetele.kit.progress import Progress
-from wavetele.sim.command import apply_overrides
 from wavetele.sim.lockstep import simulate
 
 __all__ = ["COMPARISON", "FIGURES", "channel_distortion", "run_paper"]

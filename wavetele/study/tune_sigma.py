@@ -14,10 +14,9 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 
 from wavetele.common.metrics import compute_metrics
-from wavetele.common.scenario import Scenario, load_scenario
+from wavetele.common.scenario import Scenario, apply_overrides, load_scenario
 from wavetele.common.sigma import SigmaSchedule
 from wavetele.kit.progress import Progress
-from wavetele.sim.command import apply_overrides
 from wavetele.sim.lockstep import simulate
 from wavetele.study.tune_sigma_args import BASE, DURATION_S
 
