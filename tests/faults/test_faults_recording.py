@@ -113,6 +113,33 @@ def test_a_recorder_that_lags_at_the_end_still_gets_every_packet(tmp_path):
     assert "netem: recorder confirmed in" in (out / "logs" / "netem.log").read_text()
 
 
+@pytest.mark.timeout(240)
+def test_a_recorder_stalled_for_five_seconds_mid_run_loses_nothing(tmp_path):
+    """SIGSTOP of the recorder for 5 s in the middle of a 20 s run: what the producers publish for it waits (5 s of
+    batches, about 1.5 MB a station, fit in the recorder's 8 MiB socket receive buffers; beyond them the reliable,
+    BLOCK publishers hold the outboxes' threads, never the loops) and reaches it when it resumes. Within Zenoh's
+    lease (10 s by default) that is by design, so the file must be complete, stream by stream."""
+    duration, frozen_s = 20.0, 5.0
+    sc_path = write_scenario(tmp_path / "r.toml", duration)
+    out, session = tmp_path / "run", "faults-stall"
+    with stopped_at_exit(start_cli_run(sc_path, out, session, log=tmp_path / "run.log"), session) as run:
+        kids = wait_children(session, ("master", "slave", "netem", "record"))
+        sleep_until(start_ns_of(kids["master"][1]), 6.0)
+        os.kill(kids["record"][0], signal.SIGSTOP)
+        try:
+            time.sleep(frozen_s)
+        finally:
+            os.kill(kids["record"][0], signal.SIGCONT)
+        code = run.wait(timeout=180)
+    metrics = json.loads((out / "metrics.json").read_text())
+    short = {k: v for k, v in metrics["recording"]["streams"].items() if v["missing"]}
+    assert metrics["recording_complete"] and not short, short
+    assert code == 0, (tmp_path / "run.log").read_text()[-2000:]
+    for role in ("master", "slave"):
+        summary = json.loads((out / f"{role}.summary.json").read_text())
+        assert summary["outbox"]["refused"] == 0 and summary["outbox"]["failure"] is None, summary["outbox"]
+
+
 @pytest.mark.timeout(120)
 def test_disk_full_at_start_fails_at_once_naming_the_cause(tmp_path):
     sc_path = write_scenario(tmp_path / "r.toml", 5.0)
