@@ -178,6 +178,18 @@ def _netem(args: argparse.Namespace) -> list[dict]:
              "model_admit_us_offline": r["model_admit_us_offline"]} for d in ("forward", "backward")]  # fmt: skip
 
 
+def _stack(args: argparse.Namespace) -> list[dict]:
+    """The live stack's CPU against the transport's floor, idle and beside two CPU hogs (and an older tree's, if given)."""
+    from wavetele.bench.floor import floor, stack, summary_rows
+
+    runs = {"floor": floor(args.seconds)}
+    for prefix, tree in [("stack", None), *([("old tree", args.old_tree)] if args.old_tree else [])]:
+        for hogs, what in ((0, "idle"), (2, "2 hogs")):
+            print(f"[bench] stack: {prefix}, {what} …", file=sys.stderr, flush=True)
+            runs[f"{prefix}, {what}"] = stack(args.seconds, hogs=hogs, tree=tree)
+    return summary_rows(runs)
+
+
 def _latency(args: argparse.Namespace) -> list[dict]:
     from wavetele.bench.stack import one_way_latency
 
@@ -187,6 +199,7 @@ def _latency(args: argparse.Namespace) -> list[dict]:
 _RUNNERS: dict[str, Callable[[argparse.Namespace], list[dict] | dict[str, list[dict]]]] = {
     "id": lambda a: bench_identification(),
     "sim": lambda a: bench_simulator(),
+    "stack": _stack,
     "loops": _loops,
     "latency": _latency,
     "netem": _netem,
@@ -258,6 +271,18 @@ _LAYOUT = {
             ("wall_s", "wall [s]", ".2f"),
             ("x_realtime", "× real time", ".1f"),
             ("us_per_tick", "µs/tick", ".1f"),
+        ],
+    ),
+    "stack": (
+        "The live stack (paper-fig9) against the transport floor (3 bare processes, the same packets): cores from /proc",
+        [
+            ("case", "case", "s"),
+            ("total", "cores", ".2f"),
+            ("ratio", "× floor", ".2f"),
+            ("procs", "per process", "s"),
+            ("missing", "records missing", "s"),
+            ("p99", "station p99 vs probe", "s"),
+            ("ticks", "packets sent m s", "s"),
         ],
     ),
     "loops": (

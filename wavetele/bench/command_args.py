@@ -19,7 +19,7 @@ from wavetele.kit.lazy import LazyCommand
 
 __all__ = ["SECTIONS", "register"]
 
-SECTIONS = ("id", "sim", "loops", "latency", "netem", "writer", "recorder", "replay")
+SECTIONS = ("id", "sim", "stack", "loops", "latency", "netem", "writer", "recorder", "replay")
 
 
 def register(sub) -> None:
@@ -28,4 +28,6 @@ def register(sub) -> None:
     p.add_argument("--skip", nargs="+", choices=SECTIONS, default=[], help="skip these sections")
     p.add_argument("--seconds", type=float, default=20.0, help="length of each real-time measurement (default 20)")
     p.add_argument("-o", "--out", type=Path, default=Path("out/bench.json"), help="JSON file to write")
+    p.add_argument("--old-tree", type=Path, metavar="DIR",
+                   help="stack: also run an older checkout (DIR with its own .venv) the same way, side by side")  # fmt: skip
     p.set_defaults(func=LazyCommand("wavetele.bench.command:main"))

@@ -693,6 +693,12 @@ _COLUMNS = (("case", "case"), ("total", "cores"), ("ratio", "× floor"), ("procs
             ("ticks", "packets sent m s"))  # fmt: skip
 
 
+def summary_rows(runs: Mapping[str, dict]) -> list[dict]:
+    """One row per run (the floor first): total cores, the ratio to the floor, per process, records missing, p99 vs probe."""
+    floor_total = runs["floor"]["cores"]["total"] if "floor" in runs else None
+    return [_row(name, res, floor_total) for name, res in runs.items()]
+
+
 def table(rows: Mapping[str, dict]) -> str:
     """The rows (floor first) as a text table: cores over the steady window, and the run's own verdicts."""
     floor_total = rows["floor"]["cores"]["total"] if "floor" in rows else None
