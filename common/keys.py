@@ -20,9 +20,47 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-__all__ = ["ROLES", "SessionKeys", "session_of", "suffix_of", "valid_session"]
+__all__ = [
+    "BACKWARD",
+    "DIRECTIONS",
+    "FORWARD",
+    "ROLES",
+    "Direction",
+    "SessionKeys",
+    "direction_of",
+    "session_of",
+    "suffix_of",
+    "valid_session",
+]
 
 ROOT = "wavetele"
+
+
+@dataclass(frozen=True)
+class Direction:
+    """One direction of the link, by each of the names it goes by."""
+
+    key: str  # in key expressions: ``m2s`` / ``s2m``
+    link: str  # netem's and the network model's name: ``forward`` / ``backward``
+    code: int  # on the wire (``dir`` of a wave packet): 0 / 1
+    stream: int  # the network model's random-stream id (fixed forever: changing it changes every seeded run)
+    sender: str
+    receiver: str
+
+
+FORWARD = Direction("m2s", "forward", 0, 1, "master", "slave")
+BACKWARD = Direction("s2m", "backward", 1, 2, "slave", "master")
+DIRECTIONS = (FORWARD, BACKWARD)
+
+
+def direction_of(name: str | int) -> Direction:
+    """The direction any of its names (``m2s``, ``forward``, wire code 0) stands for; KeyError if none."""
+    for d in DIRECTIONS:
+        if name in (d.key, d.link) or (isinstance(name, int) and not isinstance(name, bool) and name == d.code):
+            return d
+    raise KeyError(name)
+
+
 ROLES = ("master", "slave", "netem", "record", "replay", "run", "router")
 _SESSION = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import msgpack
 import numpy as np
+from wavetele.common.keys import BACKWARD, FORWARD
 from wavetele.common.waves import Vec
 
 __all__ = [
@@ -30,8 +31,8 @@ __all__ = [
 ]
 
 PROTOCOL_VERSION = 1
-M2S = 0  # master → slave
-S2M = 1  # slave → master
+M2S = FORWARD.code  # master → slave
+S2M = BACKWARD.code  # slave → master
 FLAG_HOLD = 1  # sender is holding safely (its peer looks lost)
 FLAG_FADING = 2  # sender is fading its output after a link loss
 MAX_PACKET_BYTES = 2048

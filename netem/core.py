@@ -23,11 +23,12 @@ from typing import Any
 import msgpack
 from wavetele.common.config import to_dict
 from wavetele.common.histogram import Histogram
+from wavetele.common.keys import DIRECTIONS as ALL_DIRECTIONS
 from wavetele.common.network import LinkModel, NetworkConfig
 
 __all__ = ["DIRECTIONS", "Copy", "Netem", "Pair", "payload_seq"]
 
-DIRECTIONS = ("forward", "backward")
+DIRECTIONS = tuple(d.link for d in ALL_DIRECTIONS)
 
 
 @dataclass(frozen=True, slots=True)

@@ -13,10 +13,11 @@ from collections.abc import Callable, Iterator
 from enum import IntEnum
 
 import numpy as np
+from wavetele.common.keys import DIRECTIONS as ALL_DIRECTIONS
 
 __all__ = ["DIRECTIONS", "Impairment", "direction_code", "generator", "normals", "profile_seed", "uniforms"]
 
-DIRECTIONS = {"forward": 1, "backward": 2}
+DIRECTIONS = {d.link: d.stream for d in ALL_DIRECTIONS}
 
 _BLOCK = 4096
 

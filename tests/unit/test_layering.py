@@ -6,6 +6,7 @@ Read from the source with ``ast`` (nothing is imported), over every module the b
 from __future__ import annotations
 
 import ast
+import importlib.util
 import tomllib
 from pathlib import Path
 
@@ -180,3 +181,13 @@ def test_no_import_cycles_between_modules():
 def test_the_checks_can_fail():
     assert _package("wavetele.kit.pacing") == "wavetele.kit" and "wavetele.stack" not in ALLOWED["wavetele.kit"]
     assert _imports(Path(__file__), "tests.unit.test_layering") >= {"ast", "tomllib"}
+
+
+def test_one_import_name_per_module():
+    """The folders the project keeps at the top are importable only as ``wavetele.*``: in the build, and here."""
+    setuptools = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    assert all(p == "wavetele" or p.startswith("wavetele.") for p in setuptools["packages"]), setuptools["packages"]
+    assert all(p.startswith("wavetele") for p in setuptools["package-dir"])
+    for top in ("common", "master", "slave", "netem"):
+        assert importlib.util.find_spec(top) is None, f"{top} is importable outside wavetele.{top} in the test process"
+        assert importlib.util.find_spec(f"wavetele.{top}") is not None

@@ -22,7 +22,7 @@ from wavetele.common.keys import SessionKeys
 from wavetele.common.scenario import scenario_from_dict
 from wavetele.kit.shutdown import GracefulStop
 from wavetele.kit.tomlout import dumps
-from wavetele.stack.run import READY_TIMEOUT_S, Child, Monitor, RunConfig, _children, _stop_all, free_port, kill_all
+from wavetele.stack.run import READY_TIMEOUT_S, Child, Monitor, RunConfig, free_port, kill_all, start_order, stop_all
 
 __all__ = ["SoakConfig", "run_soak", "soak_scenario"]
 
@@ -147,7 +147,7 @@ def run_soak(cfg: SoakConfig) -> tuple[int, dict]:
     with GracefulStop("soak") as stop, zenoh.open(conf) as zs:
         monitor = Monitor(zs, SessionKeys(session))
         start_ns = time.time_ns() + 5_000_000_000
-        kids: list[Child] = _children(rc, endpoint, start_ns)
+        kids: list[Child] = start_order(rc, endpoint, start_ns)
         stop.before_exit = lambda: kill_all(kids)
         try:
             for k in kids:
@@ -184,7 +184,7 @@ def run_soak(cfg: SoakConfig) -> tuple[int, dict]:
                         failed.append(f"{k.role} died mid-run: {k.why()}")
                 time.sleep(0.2)
         finally:
-            _stop_all(kids)
+            stop_all(kids)
             monitor.close()
     return _report(cfg, out, rss, sizes, parts, failed, stopped=stop.signal_name)
 

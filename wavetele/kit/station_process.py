@@ -35,8 +35,8 @@ from zenoh.handlers import FifoChannel, RingChannel
 
 from wavetele import __version__
 from wavetele.common.config import ConfigError
-from wavetele.common.keys import SessionKeys
-from wavetele.common.packets import M2S, S2M, decode, encode
+from wavetele.common.keys import BACKWARD, FORWARD, SessionKeys
+from wavetele.common.packets import decode, encode
 from wavetele.common.scenario import Scenario, scenario_from_args, scenario_path
 from wavetele.common.stations import MasterStation, SlaveStation, expand_fields
 from wavetele.common.telemetry import telemetry_names
@@ -156,8 +156,8 @@ class Role:
     station: type[MasterStation] | type[SlaveStation]
 
 
-MASTER = Role("master", "slave", "m2s", "s2m", S2M, MasterStation)
-SLAVE = Role("slave", "master", "s2m", "m2s", M2S, SlaveStation)
+MASTER = Role("master", "slave", FORWARD.key, BACKWARD.key, BACKWARD.code, MasterStation)
+SLAVE = Role("slave", "master", BACKWARD.key, FORWARD.key, FORWARD.code, SlaveStation)
 ROLES = {r.name: r for r in (MASTER, SLAVE)}
 
 # ``status/<role>``, a small map from the loop itself: the peer's proof of life (a frozen peer keeps its liveliness

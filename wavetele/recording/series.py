@@ -17,6 +17,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from wavetele.common.keys import DIRECTIONS as ALL_DIRECTIONS
+from wavetele.common.keys import direction_of
 from wavetele.recording.mcap_file import RecordingError
 
 if TYPE_CHECKING:
@@ -24,8 +26,7 @@ if TYPE_CHECKING:
 
 __all__ = ["DIRECTIONS", "build_series", "clock_shift_ns", "observed_delays", "station_table", "truth_table"]
 
-DIRECTIONS = {"m2s": "forward", "s2m": "backward"}
-_DIR_ALIASES = {"m2s": "m2s", "forward": "m2s", 0: "m2s", "s2m": "s2m", "backward": "s2m", 1: "s2m"}
+DIRECTIONS = {d.key: d.link for d in ALL_DIRECTIONS}
 _NOT_SERIES = ("t_ns",)  # too large for float64 without losing precision; ``t`` carries the time
 
 
@@ -70,7 +71,10 @@ def _on_axis(t_src: np.ndarray, values: np.ndarray, t_dst: np.ndarray) -> np.nda
 
 
 def _direction(row: dict) -> str | None:
-    d = _DIR_ALIASES.get(row.get("dir"))
+    try:
+        d = direction_of(row.get("dir")).key
+    except (KeyError, TypeError):
+        d = None
     if d is None and isinstance(row.get("key"), str):
         d = next((x for x in DIRECTIONS if f"/{x}/" in row["key"]), None)
     return d

@@ -102,7 +102,8 @@ def _cli() -> list[str]:
     return [sys.executable, "-m", "wavetele.cli"]
 
 
-def _children(cfg: RunConfig, endpoint: str, start_ns: int) -> list[Child]:
+def start_order(cfg: RunConfig, endpoint: str, start_ns: int) -> list[Child]:
+    """The children of a run, in the order they start: recorder, netem, probe, slave, master (each with its flags)."""
     zflags = ["--session", cfg.session, "--connect", endpoint, "--listen", "tcp/127.0.0.1:0"]
     logs = cfg.out / "logs"
     sc_path = str(cfg.out / "scenario.toml")
@@ -189,7 +190,7 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
     with GracefulStop("run") as stop, zenoh.open(conf) as session:
         monitor = Monitor(session, keys)
         start_ns = time.time_ns() + 5_000_000_000
-        kids = _children(cfg, endpoint, start_ns)
+        kids = start_order(cfg, endpoint, start_ns)
         stop.before_exit = lambda: kill_all(kids)
         try:
             for k in kids:
@@ -233,7 +234,7 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
         except _Abort:
             pass
         finally:
-            _stop_all(kids)
+            stop_all(kids)
             monitor.close()
         for k in kids:
             if k.exit_code not in (0, None) and not any(f.startswith(k.role) for f in failed):
@@ -346,7 +347,8 @@ def kill_all(kids: list[Child]) -> None:
         k.signal(signal.SIGKILL)
 
 
-def _stop_all(kids: list[Child]) -> None:
+def stop_all(kids: list[Child]) -> None:
+    """SIGINT to each child in turn, waiting for each (SIGKILL after the timeout)."""
     # stations first (they may still be finishing), then the infrastructure that records them
     order = sorted(kids, key=lambda k: ("master", "slave", "probe", "netem", "record").index(k.role))
     for k in order:
