@@ -8,7 +8,7 @@ import subprocess
 import pytest
 from recording.conftest import SAMPLE, WAVETELE
 from wavetele.common.packets import WavePacket, encode
-from wavetele.common.stations import MASTER_FIELDS, SLAVE_FIELDS
+from wavetele.common.station import MASTER_FIELDS, SLAVE_FIELDS
 
 from wavetele.analysis.analyze import analyze
 from wavetele.analysis.info import describe, seq_stats

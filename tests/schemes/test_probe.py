@@ -8,8 +8,8 @@ from wavetele.common.config import ConfigError
 from wavetele.common.control import WaveMaster
 from wavetele.common.schemes import make_master_coupler
 from wavetele.common.schemes.probe import Dither, ProbedMaster
-from wavetele.common.stations import MasterStation
 from wavetele.common.waves import impedance
+from wavetele.master.station import MasterStation
 
 
 def test_dither_is_three_level_zero_mean_and_never_drifts():

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from wavetele.common.config import ConfigError, load, load_toml, param, reference_rows, replace_path, to_dict
 from wavetele.common.scenario import MODES, Scenario, load_scenario, reference_table, scenario_from_dict, shipped_scenarios
-from wavetele.common.stations import MasterStation, SlaveStation
 from wavetele.common.waves import impedance
+from wavetele.master.station import MasterStation
+from wavetele.slave.station import SlaveStation
 
 from wavetele.sim.lockstep import simulate
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from wavetele.common.stations import MASTER_FIELDS, SLAVE_FIELDS, expand_fields
+from wavetele.common.station import MASTER_FIELDS, SLAVE_FIELDS, expand_fields
 
 from wavetele.sim.lockstep import simulate
 
@@ -92,13 +92,14 @@ def test_wave_mode_with_delay_is_stable_and_tracks_eventually(make_scenario):
     assert abs(s["slave.x"][-1] - s["master.x"][-1]) < 0.01
 
 
-def test_importing_common_pulls_in_neither_zenoh_nor_mcap():
+def test_importing_common_and_the_stations_pulls_in_neither_zenoh_nor_mcap():
     code = textwrap.dedent(
         """
         import importlib, pkgutil, sys
         import wavetele.common
         for m in pkgutil.walk_packages(wavetele.common.__path__, "wavetele.common."):
             importlib.import_module(m.name)
+        import wavetele.master.station, wavetele.slave.station
         bad = sorted(n for n in sys.modules if n.split(".")[0] in ("zenoh", "mcap", "mcap_protobuf"))
         print(",".join(bad))
         """

@@ -143,7 +143,7 @@ def state_schema(example: dict, title: str = "wavetele.State") -> dict:
     return {
         "$schema": SCHEMA_DIALECT,
         "title": title,
-        "description": "A station's state at one tick (fields of common.stations plus loop statistics).",
+        "description": "A station's state at one tick (fields of common.station plus loop statistics).",
         "type": "object",
         "properties": props,
         "required": [n for n in ("tick", "t_ns") if n in props],

@@ -1,9 +1,9 @@
 """A synthetic session: the samples a live run publishes, made by the real stations and link model.
 
-Master and slave are the same ``common.stations`` objects the processes step, the network
-is ``LinkModel`` (as netem uses it), and every sample carries the bytes the processes
-would publish (wave packets, telemetry with loop statistics, netem truth, meta) at the
-wall-clock time it would be published. It is deterministic for a scenario, seed and t0,
+Master and slave are the same station objects the processes step (``wavetele.master.station``,
+``wavetele.slave.station``), the network is ``LinkModel`` (as netem uses it), and every sample
+carries the bytes the processes would publish (wave packets, telemetry with loop statistics,
+netem truth, meta) at the wall-clock time it would be published. It is deterministic for a scenario, seed and t0,
 so several publisher processes can each publish their own role's share of one session
 (``python -m wavetele.bench.synth``) and a test can compare what they published with what
 the recorder wrote. :func:`write_mcap` writes it straight to a file with the recorder's own writer.
@@ -31,11 +31,13 @@ from wavetele.common.keys import SessionKeys
 from wavetele.common.network.link import LinkModel
 from wavetele.common.packets import WavePacket, encode
 from wavetele.common.scenario import Scenario, scenario_from_dict
-from wavetele.common.stations import MasterStation, SlaveStation, expand_fields
+from wavetele.common.station import expand_fields
 from wavetele.common.telemetry import encode_state
 from wavetele.kit.tomlout import dumps
+from wavetele.master.station import MasterStation
 from wavetele.recording.layout import McapSink, kind_of
 from wavetele.recording.recorder import RecordConfig, Recorder
+from wavetele.slave.station import SlaveStation
 
 __all__ = ["ROLE_KEYS", "SynthSample", "digest", "synthetic_samples", "synthetic_scenario", "write_mcap"]
 

@@ -34,7 +34,7 @@ from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
 from wavetele.common.packets import M2S, S2M, decode, encode
 from wavetele.common.scenario import Scenario, load_scenario, shipped_path
-from wavetele.common.stations import MasterStation, SlaveStation, expand_fields
+from wavetele.common.station import expand_fields
 from wavetele.common.telemetry import encode_state
 from wavetele.kit.clocksync import ClockResponder, ClockSync
 from wavetele.kit.pacing import Pacer, SystemClock
@@ -43,7 +43,9 @@ from wavetele.kit.realtime import make_io_realtime, make_realtime
 from wavetele.kit.record_barrier import RECORD_WAIT_S, wait_until_recorded
 from wavetele.kit.shutdown import GracefulStop
 from wavetele.kit.zenoh_session import add_zenoh_args, declare_data_publisher, declare_wave_publisher, open_session
+from wavetele.master.station import MasterStation
 from wavetele.sim.command import apply_overrides
+from wavetele.slave.station import SlaveStation
 
 __all__ = ["PeerWatch", "StationProcessConfig", "add_station_args", "config_from_args", "run_station"]
 

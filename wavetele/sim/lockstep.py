@@ -20,7 +20,9 @@ import numpy as np
 from wavetele.common.network.link import LinkModel
 from wavetele.common.packets import WavePacket, encode
 from wavetele.common.scenario import Scenario
-from wavetele.common.stations import MasterStation, SlaveStation, expand_fields
+from wavetele.common.station import expand_fields
+from wavetele.master.station import MasterStation
+from wavetele.slave.station import SlaveStation
 
 __all__ = ["Series", "SimResult", "simulate"]
 

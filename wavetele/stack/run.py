@@ -261,7 +261,8 @@ def check_startable(sc: Scenario) -> None:
     """Build everything the children will build from the scenario (stations, links: traces, tables,
     histograms), so bad input fails here with a clear error, before any output exists."""
     from wavetele.common.network.link import LinkModel
-    from wavetele.common.stations import MasterStation, SlaveStation
+    from wavetele.master.station import MasterStation
+    from wavetele.slave.station import SlaveStation
 
     MasterStation(sc)
     SlaveStation(sc)

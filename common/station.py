@@ -1,30 +1,30 @@
-"""Master and slave stations: one control tick each, the same code in simulation and real time.
+"""What master and slave stations share: the base class, the telemetry fields and the σ policy.
 
-A station owns its plant, its coupler (the control scheme), its receive port with the
-delay estimator, σ scheduling, energy meters and link-loss safety. ``step`` takes the
-packets that arrived this tick and returns the packet to send; ``telemetry`` gives the
-state as a flat tuple in ``fields`` order. Transport and clocks are the caller's.
+A station runs one control tick, the same code in simulation and real time. It owns its
+plant, its coupler (the control scheme), its receive port with the delay estimator, σ
+scheduling, energy meters and link-loss safety. ``step`` takes the packets that arrived
+this tick and returns the packet to send; ``telemetry`` gives the state as a flat tuple in
+``fields`` order. Transport and clocks are the caller's. The two sides are
+``wavetele.master.station.MasterStation`` and ``wavetele.slave.station.SlaveStation``.
 """
 
 from __future__ import annotations
 
 import types
-from collections.abc import Sequence
 
 import numpy as np
 from wavetele.common.control import MasterCoupler, SlaveCoupler
 from wavetele.common.energy import PortEnergy
 from wavetele.common.identification import DelayEstimate, make_estimator
-from wavetele.common.packets import FLAG_FADING, FLAG_HOLD, M2S, S2M, SequenceGate, WavePacket
-from wavetele.common.plant import FreeSpace, MassDamper, Operator, environment_force
+from wavetele.common.packets import SequenceGate, WavePacket
+from wavetele.common.plant import MassDamper
 from wavetele.common.receiver import ReceivePort
 from wavetele.common.scenario import Scenario
-from wavetele.common.schemes import make_master_coupler, make_slave_coupler
 from wavetele.common.sigma import SigmaSchedule, TrendFilter
 from wavetele.common.sigma_rule import SigmaRule
-from wavetele.common.waves import Vec, clip_norm, impedance, zeros
+from wavetele.common.waves import Vec, impedance, zeros
 
-__all__ = ["MASTER_FIELDS", "SLAVE_FIELDS", "MasterStation", "SigmaPolicy", "SlaveStation", "expand_fields"]
+__all__ = ["MASTER_FIELDS", "SLAVE_FIELDS", "SigmaPolicy", "Station", "expand_fields"]
 
 _NO_ESTIMATE = DelayEstimate(0.0, 0.0, False)
 
@@ -129,7 +129,9 @@ def _flat(values: tuple) -> tuple:
 _PER_TICK = ("_receive", "_link_lost", "_packet", "_row")
 
 
-class _Station:
+class Station:
+    """The shared part of a station; ``MasterStation`` and ``SlaveStation`` add their side."""
+
     # slots: a station has more attributes than CPython keeps in a compact instance dict (30), and
     # with a full dict every ``self.method()`` call in the tick takes the slow, unspecialised path
     __slots__ = (
@@ -278,119 +280,3 @@ class _Station:
         return row if self.dof == 1 else _flat(row)
 
     plant: MassDamper
-
-
-class MasterStation(_Station):
-    """The operator's side: operator model, master device, master coupler, force fade on link loss."""
-
-    __slots__ = ("_fade_step", "_force_limit", "f_fb", "f_op", "fade", "operator", "ref")
-    direction_out = M2S
-    fields = MASTER_FIELDS
-
-    def __init__(self, sc: Scenario, *, session: str = "sim", incarnation: int = 1, t0_ns: int = 0):
-        super().__init__(sc, "master", session=session, incarnation=incarnation, t0_ns=t0_ns)
-        m = sc.master
-        self.plant = MassDamper(m.mass_kg, m.damping_ns_m, self.dof)
-        op = sc.operator
-        self.operator = Operator(op.reference.build(), op.kp_n_m, op.kd_ns_m, op.force_limit_n, self.dof)
-        self.coupler: MasterCoupler = make_master_coupler(sc, self.z)
-        self.fade = 1.0
-        self._fade_step = sc.dt / sc.safety.fade_s
-        self._force_limit = sc.master.force_limit_n
-        self.ref: Vec = zeros(self.dof)
-        self.f_op: Vec = zeros(self.dof)
-        self.f_fb: Vec = zeros(self.dof)
-
-    def step(
-        self,
-        j: int,
-        arrivals: Sequence[WavePacket],
-        *,
-        rx_ns: Sequence[int] | None = None,
-        send_ns: int | None = None,
-        peer_alive: bool = True,
-    ) -> WavePacket:
-        """One tick: receive, couple, move the device, meter energy; returns the packet to send."""
-        self.j = j
-        now = self.t0_ns + j * self.dt_ns
-        self._receive(j, arrivals, rx_ns, now)
-        if self._link_lost(j, peer_alive):
-            fade = self.fade - self._fade_step
-            self.fade = fade if fade > 0.0 else 0.0  # max(0, ·) without max(): its call costs 0.2 µs (3.11)
-            self.flags = FLAG_FADING
-        else:
-            fade = self.fade + self._fade_step
-            self.fade = fade if fade < 1.0 else 1.0
-            self.flags = 0
-        pl = self.plant
-        f_fb, self.w_out = self.coupler.step(pl.x, pl.v, self.port, self.sigma)
-        self.f_fb = f_fb = self.fade * clip_norm(f_fb, self._force_limit)
-        self.ref, self.f_op = self.operator.act(j * self.dt, pl.x, pl.v)
-        pl.step(self.f_op - f_fb, self.dt)
-        self.energy.step(self.coupler.power_in, self.w_out, self.coupler.w_used)
-        self.port.end_tick(j)
-        return self._packet(j, now if send_ns is None else send_ns)
-
-    def telemetry(self) -> tuple:
-        return self._row(self.ref, self.f_op, self.f_fb, self.fade)
-
-
-class SlaveStation(_Station):
-    """The robot's side: slave coupler with the paper's delay identification, robot, environment."""
-
-    __slots__ = ("_contact", "env", "f_act", "f_env", "holding", "v_d", "x_hold")
-    direction_out = S2M
-    fields = SLAVE_FIELDS
-
-    def __init__(self, sc: Scenario, *, session: str = "sim", incarnation: int = 1, t0_ns: int = 0):
-        super().__init__(sc, "slave", session=session, incarnation=incarnation, t0_ns=t0_ns)
-        s = sc.slave
-        self.plant = MassDamper(s.mass_kg, s.damping_ns_m, self.dof)
-        self.env = sc.environment
-        self._contact = not isinstance(sc.environment, FreeSpace)
-        self.coupler: SlaveCoupler = make_slave_coupler(sc, self.z)
-        self.holding = False
-        self.x_hold: Vec = zeros(self.dof)
-        self.v_d: Vec = zeros(self.dof)
-        self.f_act: Vec = zeros(self.dof)
-        self.f_env: Vec = zeros(self.dof)
-
-    def step(
-        self,
-        j: int,
-        arrivals: Sequence[WavePacket],
-        *,
-        rx_ns: Sequence[int] | None = None,
-        send_ns: int | None = None,
-        peer_alive: bool = True,
-    ) -> WavePacket:
-        """One tick: receive and identify, couple (or hold safely), move the robot; returns the packet."""
-        self.j = j
-        now = self.t0_ns + j * self.dt_ns
-        self._receive(j, arrivals, rx_ns, now)
-        pl, s = self.plant, self.sc.slave
-        if self._link_lost(j, peer_alive):
-            if not self.holding:
-                self.holding, self.x_hold = True, pl.x
-            self.flags = FLAG_HOLD
-            f = s.kp_n_m * (self.x_hold - pl.x) - s.kd_ns_m * pl.v
-            self.f_act = clip_norm(f, s.force_limit_n)
-            self.v_d = self._zero
-            self.w_out = self._zero
-            self.coupler.w_used = self._zero
-            self.coupler.x_d = self.x_hold
-        else:
-            # back from a safe hold: the commanded position is where the robot was held, and Δ still
-            # holds what the master sent meanwhile, so the wave integral restores it (a restarted
-            # master is a new sender and rebases instead)
-            self.holding = False
-            self.flags = 0
-            self.f_act, self.w_out, self.v_d = self.coupler.step(pl.x, pl.v, self.port, self.sigma)
-        self.f_env = environment_force(self.env, pl.x, pl.v) if self._contact else self._zero
-        pl.step(self.f_act + self.f_env, self.dt)
-        self.energy.step(0.0 if self.holding else self.coupler.power_in, self.w_out, self.coupler.w_used)
-        self.port.end_tick(j)
-        return self._packet(j, now if send_ns is None else send_ns)
-
-    def telemetry(self) -> tuple:
-        return self._row(self.coupler.x_d, self.v_d, self.f_act, self.f_env)

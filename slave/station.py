@@ -1,0 +1,80 @@
+"""The slave station: the robot's side of one control tick (slave coupler with the paper's delay
+identification, robot, environment, safe hold on link loss). Pure step code like
+``wavetele.common``: no Zenoh, no files, no clocks; ``wavetele slave`` and the lockstep
+simulator step the same object.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from wavetele.common.control import SlaveCoupler
+from wavetele.common.packets import FLAG_HOLD, S2M, WavePacket
+from wavetele.common.plant import FreeSpace, MassDamper, environment_force
+from wavetele.common.scenario import Scenario
+from wavetele.common.schemes import make_slave_coupler
+from wavetele.common.station import SLAVE_FIELDS, Station
+from wavetele.common.waves import Vec, clip_norm, zeros
+
+__all__ = ["SlaveStation"]
+
+
+class SlaveStation(Station):
+    """The robot's side: slave coupler with the paper's delay identification, robot, environment."""
+
+    __slots__ = ("_contact", "env", "f_act", "f_env", "holding", "v_d", "x_hold")
+    direction_out = S2M
+    fields = SLAVE_FIELDS
+
+    def __init__(self, sc: Scenario, *, session: str = "sim", incarnation: int = 1, t0_ns: int = 0):
+        super().__init__(sc, "slave", session=session, incarnation=incarnation, t0_ns=t0_ns)
+        s = sc.slave
+        self.plant = MassDamper(s.mass_kg, s.damping_ns_m, self.dof)
+        self.env = sc.environment
+        self._contact = not isinstance(sc.environment, FreeSpace)
+        self.coupler: SlaveCoupler = make_slave_coupler(sc, self.z)
+        self.holding = False
+        self.x_hold: Vec = zeros(self.dof)
+        self.v_d: Vec = zeros(self.dof)
+        self.f_act: Vec = zeros(self.dof)
+        self.f_env: Vec = zeros(self.dof)
+
+    def step(
+        self,
+        j: int,
+        arrivals: Sequence[WavePacket],
+        *,
+        rx_ns: Sequence[int] | None = None,
+        send_ns: int | None = None,
+        peer_alive: bool = True,
+    ) -> WavePacket:
+        """One tick: receive and identify, couple (or hold safely), move the robot; returns the packet."""
+        self.j = j
+        now = self.t0_ns + j * self.dt_ns
+        self._receive(j, arrivals, rx_ns, now)
+        pl, s = self.plant, self.sc.slave
+        if self._link_lost(j, peer_alive):
+            if not self.holding:
+                self.holding, self.x_hold = True, pl.x
+            self.flags = FLAG_HOLD
+            f = s.kp_n_m * (self.x_hold - pl.x) - s.kd_ns_m * pl.v
+            self.f_act = clip_norm(f, s.force_limit_n)
+            self.v_d = self._zero
+            self.w_out = self._zero
+            self.coupler.w_used = self._zero
+            self.coupler.x_d = self.x_hold
+        else:
+            # back from a safe hold: the commanded position is where the robot was held, and Δ still
+            # holds what the master sent meanwhile, so the wave integral restores it (a restarted
+            # master is a new sender and rebases instead)
+            self.holding = False
+            self.flags = 0
+            self.f_act, self.w_out, self.v_d = self.coupler.step(pl.x, pl.v, self.port, self.sigma)
+        self.f_env = environment_force(self.env, pl.x, pl.v) if self._contact else self._zero
+        pl.step(self.f_act + self.f_env, self.dt)
+        self.energy.step(0.0 if self.holding else self.coupler.power_in, self.w_out, self.coupler.w_used)
+        self.port.end_tick(j)
+        return self._packet(j, now if send_ns is None else send_ns)
+
+    def telemetry(self) -> tuple:
+        return self._row(self.coupler.x_d, self.v_d, self.f_act, self.f_env)
