@@ -21,13 +21,6 @@ ARCHITECTURE = ROOT / "docs" / "architecture.md"
 README_MAX_LINES = 260
 QUICK_START_LINES = 40
 QUICK_START = ("python3 tasks.py run", "python3 tasks.py test")
-# docs/architecture.md names the stations where they are being moved to; until that move lands, the
-# file they come from stands in (an entry is inert once its destination exists: then delete it)
-MOVING = {
-    "master/station.py": "common/stations.py",
-    "slave/station.py": "common/stations.py",
-    "common/station.py": "common/stations.py",
-}
 # the first folder of a path that names something in this repository (a key such as `m2s/sent` does not)
 TOP_LEVEL = ("common", "master", "slave", "netem", "wavetele", "tests", "docs", "recordings")
 TOP_FILES = ("tasks.py", "pyproject.toml", "README.md")
@@ -86,7 +79,7 @@ def _resolve(path: str) -> Path | None:
     """The file a documented path names now (a pending move's source stands in for its destination)."""
     if "*" in path:
         return next(ROOT.glob(path), None)
-    for p in (path, MOVING.get(path.rstrip("/"))):
+    for p in (path,):
         if p is not None and (ROOT / p).exists():
             return ROOT / p
     return None

@@ -35,10 +35,10 @@ from zenoh.handlers import FifoChannel, RingChannel
 
 from wavetele import __version__
 from wavetele.common.config import ConfigError
-from wavetele.common.keys import BACKWARD, FORWARD, SessionKeys
+from wavetele.common.keys import SessionKeys
 from wavetele.common.packets import decode, encode
 from wavetele.common.scenario import Scenario, scenario_from_args, scenario_path
-from wavetele.common.stations import MasterStation, SlaveStation, expand_fields
+from wavetele.common.station import Station, expand_fields
 from wavetele.common.telemetry import telemetry_names
 from wavetele.kit.clocksync import ClockResponder, ClockSync
 from wavetele.kit.cpu import own_cpu_seconds
@@ -56,8 +56,6 @@ from wavetele.kit.zenoh_session import (
 )
 
 __all__ = [
-    "MASTER",
-    "SLAVE",
     "PeerWatch",
     "Role",
     "StationLoop",
@@ -73,7 +71,7 @@ _LOG = RateLimitedLog("station")
 
 @dataclass(frozen=True)
 class StationProcessConfig:
-    role: str  # "master" or "slave"
+    role: Role  # which station, its keys and its peer
     scenario: Scenario
     scenario_toml: str  # the file's text, recorded with the run
     session: str
@@ -88,7 +86,7 @@ class StationProcessConfig:
     rt_priority: int = 0
 
 
-def config_from_args(args: argparse.Namespace, role: str) -> StationProcessConfig:
+def config_from_args(args: argparse.Namespace, role: Role) -> StationProcessConfig:
     path = scenario_path(args.scenario)
     sc = scenario_from_args(path, mode=args.mode, duration_s=args.duration, overrides=args.set, rate_hz=args.rate_hz,
                             zero_duration_ok=True)  # fmt: skip
@@ -153,12 +151,8 @@ class Role:
     out_dir: str  # the direction it sends ("m2s" for the master)
     in_dir: str  # the direction it receives
     direction_in: int  # the wire's direction code of what it receives (packets.M2S / S2M)
-    station: type[MasterStation] | type[SlaveStation]
+    station: type[Station]  # MasterStation or SlaveStation (``wavetele.master``, ``wavetele.slave`` define their roles)
 
-
-MASTER = Role("master", "slave", FORWARD.key, BACKWARD.key, BACKWARD.code, MasterStation)
-SLAVE = Role("slave", "master", BACKWARD.key, FORWARD.key, FORWARD.code, SlaveStation)
-ROLES = {r.name: r for r in (MASTER, SLAVE)}
 
 # ``status/<role>``, a small map from the loop itself: the peer's proof of life (a frozen peer keeps its liveliness
 # token until the lease) and the status line's feed; at most half the link timeout apart, 20 a second by default
@@ -230,37 +224,37 @@ class StationLoop:
 
 def run_station(cfg: StationProcessConfig, zconf: zenoh.Config) -> int:
     """Run one station until its duration ends or a signal stops it; returns the exit code."""
-    sc, role = cfg.scenario, ROLES[cfg.role]
+    sc, role, name = cfg.scenario, cfg.role, cfg.role.name
     keys = SessionKeys(cfg.session)
     clock = SystemClock(cfg.clock_offset_ns)
     period_ns = round(1e9 / sc.run.rate_hz)
-    say = (lambda msg: None) if cfg.quiet else (lambda msg: print(f"{cfg.role}: {msg}", file=sys.stderr, flush=True))
+    say = (lambda msg: None) if cfg.quiet else (lambda msg: print(f"{name}: {msg}", file=sys.stderr, flush=True))
     make_io_realtime(cfg.rt_priority)  # refused or not, the loop's own call below reports it
     switch = sys.getswitchinterval()
     sys.setswitchinterval(SWITCH_INTERVAL_S)  # the outbox thread hands the GIL back within this when the loop wakes
     cpu0 = own_cpu_seconds()
-    with GracefulStop(cfg.role) as stop, open_session(zconf) as zs:
-        token = zs.liveliness().declare_token(keys.alive(cfg.role))
+    with GracefulStop(name) as stop, open_session(zconf) as zs:
+        token = zs.liveliness().declare_token(keys.alive(name))
         in_key = keys.sent(role.in_dir) if cfg.direct else keys.recv(role.in_dir)
         sub = zs.declare_subscriber(in_key, FifoChannel(INBOX_SAMPLES))
         peer = PeerWatch(zs, keys, role.peer, sc.safety.link_timeout_s, via_netem=not cfg.direct)
         pubs = {
             "wave": declare_wave_publisher(zs, keys.sent(role.out_dir)),
-            "status": declare_data_publisher(zs, keys.status(cfg.role)),
-            "meta": declare_data_publisher(zs, keys.meta(cfg.role)),
+            "status": declare_data_publisher(zs, keys.status(name)),
+            "meta": declare_data_publisher(zs, keys.meta(name)),
         }
-        record_pub = declare_record_publisher(zs, keys.state(cfg.role))
-        responder = ClockResponder(zs, keys.clock(cfg.role), clock)
+        record_pub = declare_record_publisher(zs, keys.state(name))
+        responder = ClockResponder(zs, keys.clock(name), clock)
         sync = ClockSync(zs, keys.clock(role.peer), clock).start()
         t0 = cfg.start_at_ns if cfg.start_at_ns is not None else clock.now_ns() + 200_000_000
         station = role.station(sc, session=cfg.session, incarnation=cfg.incarnation, t0_ns=t0)
         names = telemetry_names(expand_fields(station.fields, sc.run.dof))
         recorder = RecorderWatch(zs, keys)
-        outbox = BatchOutbox(record_pub.put, names, with_sent=True, name=f"{cfg.role}-outbox", ready=recorder).start()
+        outbox = BatchOutbox(record_pub.put, names, with_sent=True, name=f"{name}-outbox", ready=recorder).start()
         loop = StationLoop(cfg, role, station, sub.handler, peer, sync, pubs, outbox, t0_ns=t0, period_ns=period_ns, clock=clock,
                            say=say)  # fmt: skip
         loop.meta = meta = {
-            "role": cfg.role,
+            "role": name,
             "session": cfg.session,
             "host": socket.gethostname(),
             "pid": os.getpid(),
@@ -291,7 +285,7 @@ def run_station(cfg: StationProcessConfig, zconf: zenoh.Config) -> int:
         if recorded.startswith("not") or not flushed:
             say(f"the recorder lags: its file may lack this process's last messages ({recorded})")
         summary = {
-            "role": cfg.role,
+            "role": name,
             "stopped_by": stop.signal_name or "end",
             "loop": pacer.stats.summary(),
             "cpu_s": cpu_loop,
@@ -299,7 +293,7 @@ def run_station(cfg: StationProcessConfig, zconf: zenoh.Config) -> int:
             "gate": dict(station.port.gate.counts),
             "sent": station.seq,
             # what this process produced for the recording, by its own counters: the file must hold exactly these
-            "produced": {f"{role.out_dir}/sent": station.seq, f"state/{cfg.role}": loop.rows},
+            "produced": {f"{role.out_dir}/sent": station.seq, f"state/{name}": loop.rows},
             "outbox": outbox.stats() | {"failure": repr(outbox.failure) if outbox.failure else None},
             "clock_offset_ns": loop.offset,
             "clock_rtt_ns": sync.estimate.rtt_ns if sync.estimate else None,
@@ -312,7 +306,7 @@ def run_station(cfg: StationProcessConfig, zconf: zenoh.Config) -> int:
     if not cfg.quiet:
         lp = summary["loop"]
         print(
-            f"{cfg.role}: {lp['ticks']} ticks, late {lp['late_ticks']} ({lp['late_share']:.2%}), missed {lp['missed_deadlines']}, "
+            f"{name}: {lp['ticks']} ticks, late {lp['late_ticks']} ({lp['late_share']:.2%}), missed {lp['missed_deadlines']}, "
             f"lateness p50/p99/max {lp['lateness_us_p50']:.0f}/{lp['lateness_us_p99']:.0f}/{lp['lateness_us_max']:.0f} µs, "
             f"body p50/p99 {lp['body_us_p50']:.0f}/{lp['body_us_p99']:.0f} µs, drops {loop.drops or 'none'}",
             file=sys.stderr,
