@@ -91,8 +91,15 @@ class Netem:
     per copy: at admission for dropped ones, at release (or exit) for the others.
     """
 
-    def __init__(self, net: NetworkConfig, *, epoch_ns: int, schedule: Callable[[int, Copy], None],
-                 truth: Callable[[dict[str, Any]], None], max_bytes: int = 65536):  # fmt: skip
+    def __init__(
+        self,
+        net: NetworkConfig,
+        *,
+        epoch_ns: int,
+        schedule: Callable[[int, Copy], None],
+        truth: Callable[[dict[str, Any]], None],
+        max_bytes: int = 65536,
+    ):
         self._set_net(net)
         self.epoch_ns = epoch_ns
         self.max_bytes = max_bytes
@@ -136,15 +143,41 @@ class Netem:
         link.released += 1
         link.applied_ns.add(release_ns - c.arrival_ns)
         link.lateness_ns.add(release_ns - c.due_ns)
-        self._truth(_record(c.pair.direction, c.key, c.seq, c.n, c.copy, len(c.payload), c.arrival_ns, c.planned_delay_s,
-                            c.due_ns, release_ns, "delivered"))  # fmt: skip
+        self._truth(
+            _record(
+                c.pair.direction,
+                c.key,
+                c.seq,
+                c.n,
+                c.copy,
+                len(c.payload),
+                c.arrival_ns,
+                c.planned_delay_s,
+                c.due_ns,
+                release_ns,
+                "delivered",
+            )
+        )
 
     def abandoned(self, copies: list[Copy]) -> None:
         """Book copies still in flight when the proxy stopped without draining."""
         for c in copies:
             self._links[c.pair.direction].shutdown += 1
-            self._truth(_record(c.pair.direction, c.key, c.seq, c.n, c.copy, len(c.payload), c.arrival_ns, c.planned_delay_s,
-                                c.due_ns, None, "shutdown"))  # fmt: skip
+            self._truth(
+                _record(
+                    c.pair.direction,
+                    c.key,
+                    c.seq,
+                    c.n,
+                    c.copy,
+                    len(c.payload),
+                    c.arrival_ns,
+                    c.planned_delay_s,
+                    c.due_ns,
+                    None,
+                    "shutdown",
+                )
+            )
 
     def reconfigure(self, net: NetworkConfig) -> None:
         """Apply a new configuration (same seed) to the links whose part changed, keeping their state."""
@@ -184,12 +217,35 @@ class Netem:
 
 
 # the fields of a truth record, in the order ``_record`` builds them (a batch carries its rows in this order)
-TRUTH_FIELDS = ("key", "dir", "seq", "n", "copy", "size", "arrival_ns", "planned_delay_s", "due_ns", "release_ns", "lateness_ns",
-                "fate")  # fmt: skip
+TRUTH_FIELDS = (
+    "key",
+    "dir",
+    "seq",
+    "n",
+    "copy",
+    "size",
+    "arrival_ns",
+    "planned_delay_s",
+    "due_ns",
+    "release_ns",
+    "lateness_ns",
+    "fate",
+)
 
 
-def _record(direction: str, key: str, seq: int, n: int, copy: int, size: int, arrival_ns: int, planned_delay_s: float,
-            due_ns: int | None, release_ns: int | None, fate: str) -> dict[str, Any]:  # fmt: skip
+def _record(
+    direction: str,
+    key: str,
+    seq: int,
+    n: int,
+    copy: int,
+    size: int,
+    arrival_ns: int,
+    planned_delay_s: float,
+    due_ns: int | None,
+    release_ns: int | None,
+    fate: str,
+) -> dict[str, Any]:
     return {
         "key": key,
         "dir": direction,

@@ -104,8 +104,11 @@ def _check_loops(pairs: tuple[Pair, ...], keys: SessionKeys) -> None:
     for inp in pairs:
         for out in outputs:
             if zenoh.KeyExpr(out).intersects(zenoh.KeyExpr(inp.source)):
-                raise ConfigError("--pair", f"{inp.direction}:{inp.source}={inp.target}",
-                                  f"its FROM matches {out!r}, which the proxy publishes: it would re-send its own output")  # fmt: skip
+                raise ConfigError(
+                    "--pair",
+                    f"{inp.direction}:{inp.source}={inp.target}",
+                    f"its FROM matches {out!r}, which the proxy publishes: it would re-send its own output",
+                )
 
 
 class _Proxy:
@@ -131,17 +134,24 @@ class _Proxy:
         self._control_lock = threading.Lock()
         self._truth_pub = declare_record_publisher(session, self.keys.truth)
         self._recorder = RecorderWatch(session, self.keys)
-        self._truth_out = BatchOutbox(self._truth_pub.put, TRUTH_FIELDS, max_records=TRUTH_MAX_RECORDS, name="netem-outbox",
-                                      ready=self._recorder)  # fmt: skip
+        self._truth_out = BatchOutbox(
+            self._truth_pub.put, TRUTH_FIELDS, max_records=TRUTH_MAX_RECORDS, name="netem-outbox", ready=self._recorder
+        )
         self.truth_records = 0  # produced, by this proxy's own count (the release thread only)
         self._state_pub = declare_data_publisher(session, self.keys.netem_state)
         self._meta_pub = declare_data_publisher(session, self.keys.meta("netem"))
         self._outs = {p.target: declare_wave_publisher(session, p.target) for p in cfg.pairs}
         self.scheduler: ReleaseScheduler[Copy] = ReleaseScheduler(
-            self._release, self.now, poll=self._poll, spin_ns=round(cfg.spin_us * 1e3), poll_ns=round(cfg.poll_us * 1e3),
-            rt_priority=cfg.rt_priority)  # fmt: skip
-        self.netem = Netem(cfg.network, epoch_ns=epoch_ns, schedule=self.scheduler.push, truth=self._truth,
-                           max_bytes=cfg.max_bytes)  # fmt: skip
+            self._release,
+            self.now,
+            poll=self._poll,
+            spin_ns=round(cfg.spin_us * 1e3),
+            poll_ns=round(cfg.poll_us * 1e3),
+            rt_priority=cfg.rt_priority,
+        )
+        self.netem = Netem(
+            cfg.network, epoch_ns=epoch_ns, schedule=self.scheduler.push, truth=self._truth, max_bytes=cfg.max_bytes
+        )
         self._subs: list[zenoh.Subscriber] = []
         self._queues: list[tuple[Pair, Any]] = []  # (pair, the subscriber's FIFO handler)
         self._books: deque[tuple[Copy, int]] = deque()  # released copies and their release times
@@ -220,8 +230,10 @@ class _Proxy:
         kind = type(exc).__name__
         if kind not in self._error_kinds:
             self._error_kinds.add(kind)
-            print(f"netem: error (counted, further ones of this kind not shown): {''.join(traceback.format_exception(exc))}",
-                  file=sys.stderr)  # fmt: skip
+            print(
+                f"netem: error (counted, further ones of this kind not shown): {''.join(traceback.format_exception(exc))}",
+                file=sys.stderr,
+            )
 
     def _on_query(self, query: zenoh.Query) -> None:
         try:
@@ -230,8 +242,10 @@ class _Proxy:
                 if payload.strip():
                     new = apply_update(self.netem.net, payload)
                     self.netem.reconfigure(new)
-                    print(f"netem: configuration updated by {payload.decode('utf-8', 'replace')} → {self.netem.config_hash}",
-                          file=sys.stderr)  # fmt: skip
+                    print(
+                        f"netem: configuration updated by {payload.decode('utf-8', 'replace')} → {self.netem.config_hash}",
+                        file=sys.stderr,
+                    )
                 text = json.dumps(self.netem.config_dict)
             query.reply(self.keys.netem_control, text)
         except ConfigError as exc:
@@ -320,8 +334,14 @@ def summary_of(proxy: _Proxy, state: dict[str, Any], recorded: str) -> dict[str,
     for pair in proxy.cfg.pairs:
         produced[suffix_of(pair.target)] = directions[pair.direction]["fates"]["delivered"]
     r = resource.getrusage(resource.RUSAGE_SELF)
-    return {**state, "role": "netem", "produced": produced, "cpu_s": r.ru_utime + r.ru_stime, "recorded": recorded,
-            "truth_flushed": proxy.truth_flushed}  # fmt: skip
+    return {
+        **state,
+        "role": "netem",
+        "produced": produced,
+        "cpu_s": r.ru_utime + r.ru_stime,
+        "recorded": recorded,
+        "truth_flushed": proxy.truth_flushed,
+    }
 
 
 def _banner(proxy: _Proxy) -> str:
@@ -338,15 +358,21 @@ def _banner(proxy: _Proxy) -> str:
 def format_summary(state: dict[str, Any], *, drained: bool) -> str:
     """The exit summary: counts per fate, applied delay and release lateness, per direction."""
     fates = list(next(iter(state["directions"].values()))["fates"])
-    lines = [f"netem summary: {state['uptime_s']:.1f} s, config {state['config_hash']}, errors {state['errors']}, "
-             f"in flight at exit {'drained' if drained else 'dropped (fate shutdown)'}",
-             f"{'direction':<10}{'packets':>9}" + "".join(f"{f:>11}" for f in fates)
-             + "   applied delay ms p50/p99/max   lateness µs p50/p99/max   model µs p50/p99"]  # fmt: skip
+    lines = [
+        f"netem summary: {state['uptime_s']:.1f} s, config {state['config_hash']}, errors {state['errors']}, "
+        f"in flight at exit {'drained' if drained else 'dropped (fate shutdown)'}",
+        f"{'direction':<10}{'packets':>9}"
+        + "".join(f"{f:>11}" for f in fates)
+        + "   applied delay ms p50/p99/max   lateness µs p50/p99/max   model µs p50/p99",
+    ]
     for d, s in state["directions"].items():
         a, late, m = s["applied_delay_s"], s["lateness_us"], s["model_us"]
-        lines.append(f"{d:<10}{s['packets']:>9}" + "".join(f"{s['fates'][f]:>11}" for f in fates)
-                     + f"   {a['p50'] * 1e3:8.3f}/{a['p99'] * 1e3:.3f}/{a['max'] * 1e3:.3f}"
-                     + f"   {late['p50']:8.1f}/{late['p99']:.1f}/{late['max']:.1f}   {m['p50']:6.1f}/{m['p99']:.1f}")  # fmt: skip
+        lines.append(
+            f"{d:<10}{s['packets']:>9}"
+            + "".join(f"{s['fates'][f]:>11}" for f in fates)
+            + f"   {a['p50'] * 1e3:8.3f}/{a['p99'] * 1e3:.3f}/{a['max'] * 1e3:.3f}"
+            + f"   {late['p50']:8.1f}/{late['p99']:.1f}/{late['max']:.1f}   {m['p50']:6.1f}/{m['p99']:.1f}"
+        )
     return "\n".join(lines)
 
 
@@ -382,10 +408,19 @@ def proxy_config(args: argparse.Namespace) -> ProxyConfig:
             raise ConfigError(name, str(value), "must be positive")
     if args.spin_us < 0:
         raise ConfigError("--spin-us", str(args.spin_us), "must be ≥ 0 (0: no spinning)")
-    return ProxyConfig(network=_network_from_args(args), session=args.session, pairs=pairs, epoch_ns=args.epoch_ns,
-                       max_bytes=args.max_bytes, drain=args.drain, spin_us=args.spin_us, poll_us=args.poll_us,
-                       switch_interval_us=args.switch_interval_us, rt_priority=args.rt_priority,
-                       summary_json=args.summary_json)  # fmt: skip
+    return ProxyConfig(
+        network=_network_from_args(args),
+        session=args.session,
+        pairs=pairs,
+        epoch_ns=args.epoch_ns,
+        max_bytes=args.max_bytes,
+        drain=args.drain,
+        spin_us=args.spin_us,
+        poll_us=args.poll_us,
+        switch_interval_us=args.switch_interval_us,
+        rt_priority=args.rt_priority,
+        summary_json=args.summary_json,
+    )
 
 
 def run_cli(args: argparse.Namespace) -> int:

@@ -26,8 +26,12 @@ POLL_US = 500.0  # a due time is computed from Zenoh's ingress stamp, so taking 
 
 
 def register(sub) -> None:
-    p = sub.add_parser("netem", help="network-impairment proxy between the sent and recv keys", description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p = sub.add_parser(
+        "netem",
+        help="network-impairment proxy between the sent and recv keys",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     src = p.add_mutually_exclusive_group()
     src.add_argument("--scenario", metavar="FILE", help="take the [network] table of this scenario (file or shipped name)")
     src.add_argument(
@@ -37,9 +41,13 @@ def register(sub) -> None:
         help="a TOML file whose top level is a network config (seed, [forward], [backward])",
     )
     p.add_argument("--seed", type=int, help="override the seed of every random stream")
-    p.add_argument("--pair", action="append", metavar="DIR:FROM=TO",
-                   help="route key FROM through direction DIR (forward|backward) to key TO, repeatable; replaces the default "
-                        "forward:<base>/m2s/sent=<base>/m2s/recv and backward:<base>/s2m/sent=<base>/s2m/recv")  # fmt: skip
+    p.add_argument(
+        "--pair",
+        action="append",
+        metavar="DIR:FROM=TO",
+        help="route key FROM through direction DIR (forward|backward) to key TO, repeatable; replaces the default "
+        "forward:<base>/m2s/sent=<base>/m2s/recv and backward:<base>/s2m/sent=<base>/s2m/recv",
+    )
     p.add_argument(
         "--epoch-ns",
         type=int,
@@ -62,12 +70,27 @@ def register(sub) -> None:
         help=f"spin this long before each due time instead of sleeping to it (default: {SPIN_US:g}, no spinning)",
     )
     p.add_argument("--summary-json", type=Path, metavar="FILE", help="also write the exit summary as JSON")
-    p.add_argument("--poll-us", type=float, default=POLL_US, metavar="US",
-                   help=f"take arrivals from Zenoh at least this often (default: {POLL_US:g})")  # fmt: skip
-    p.add_argument("--switch-interval-us", type=float, default=SWITCH_INTERVAL_US, metavar="US",
-                   help=f"Python's GIL switch interval while running (default: {SWITCH_INTERVAL_US:g})")  # fmt: skip
-    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
-                   help="run the release thread SCHED_FIFO at priority N (1-99; needs root or CAP_SYS_NICE; default: 0, off)")  # fmt: skip
+    p.add_argument(
+        "--poll-us",
+        type=float,
+        default=POLL_US,
+        metavar="US",
+        help=f"take arrivals from Zenoh at least this often (default: {POLL_US:g})",
+    )
+    p.add_argument(
+        "--switch-interval-us",
+        type=float,
+        default=SWITCH_INTERVAL_US,
+        metavar="US",
+        help=f"Python's GIL switch interval while running (default: {SWITCH_INTERVAL_US:g})",
+    )
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        metavar="N",
+        help="run the release thread SCHED_FIFO at priority N (1-99; needs root or CAP_SYS_NICE; default: 0, off)",
+    )
     client = p.add_argument_group("client (talk to a running proxy instead of being one)").add_mutually_exclusive_group()
     client.add_argument("--get-config", action="store_true", help="print the running proxy's configuration as JSON")
     client.add_argument(

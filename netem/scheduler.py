@@ -56,9 +56,17 @@ class ReleaseScheduler(Generic[T]):
     spin), True if it left work undone. ``push`` may be called from ``poll`` or any thread.
     """
 
-    def __init__(self, release: Callable[[list[T]], None], now_ns: Callable[[], int], *, poll: Callable[[int], bool] = _no_poll,
-                 spin_ns: int = 0, poll_ns: int = 500_000, rt_priority: int = 0,
-                 sleep_until: Callable[[int], None] | None = None):  # fmt: skip
+    def __init__(
+        self,
+        release: Callable[[list[T]], None],
+        now_ns: Callable[[], int],
+        *,
+        poll: Callable[[int], bool] = _no_poll,
+        spin_ns: int = 0,
+        poll_ns: int = 500_000,
+        rt_priority: int = 0,
+        sleep_until: Callable[[int], None] | None = None,
+    ):
         self._release = release
         self._now = now_ns
         # an absolute sleep on the scale of ``now_ns``; by default ``now_ns`` is monotonic time shifted by a constant

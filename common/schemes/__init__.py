@@ -44,12 +44,23 @@ def compensator(sc: Scenario, side: str) -> WaveIntegralCompensator | None:
 
 def _wave_slave(sc: Scenario, z: Impedance) -> SlaveCoupler:
     s = sc.slave
-    return WaveSlave(z, s.kp_n_m, s.kd_ns_m, s.force_limit_n, s.velocity_limit_m_s, sc.dt, compensator(sc, "slave"),
-                     sc.control.impedance_matching)  # fmt: skip
+    return WaveSlave(
+        z,
+        s.kp_n_m,
+        s.kd_ns_m,
+        s.force_limit_n,
+        s.velocity_limit_m_s,
+        sc.dt,
+        compensator(sc, "slave"),
+        sc.control.impedance_matching,
+    )
 
 
-register("power", lambda sc, z: PowerMaster(sc.control.force_gain, sc.run.dof),
-         lambda sc, z: PowerSlave(sc.slave.kp_n_m, sc.slave.kd_ns_m, sc.slave.force_limit_n, sc.run.dof))  # fmt: skip
+register(
+    "power",
+    lambda sc, z: PowerMaster(sc.control.force_gain, sc.run.dof),
+    lambda sc, z: PowerSlave(sc.slave.kp_n_m, sc.slave.kd_ns_m, sc.slave.force_limit_n, sc.run.dof),
+)
 for _mode in ("wave", "wave-integral", "wave-integral-id"):
     register(_mode, lambda sc, z: WaveMaster(z, compensator(sc, "master")), _wave_slave)
 

@@ -84,8 +84,20 @@ def probe_beside(seconds: float, out: Path, *, rt_priority: int = 10) -> Iterato
 
     Timing is judged against it: on this kind of host a bare 1 kHz loop alone is milliseconds late at p99 on a bad day."""
     summary: dict = {}
-    proc = subprocess.Popen([sys.executable, "-m", "wavetele.kit.probe", "--duration", f"{seconds}", "--rt-priority",
-                             str(rt_priority), "--summary-json", str(out)], start_new_session=True)  # fmt: skip
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "wavetele.kit.probe",
+            "--duration",
+            f"{seconds}",
+            "--rt-priority",
+            str(rt_priority),
+            "--summary-json",
+            str(out),
+        ],
+        start_new_session=True,
+    )
     try:
         yield summary
     finally:

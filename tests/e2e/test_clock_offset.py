@@ -47,8 +47,11 @@ def test_timestamp_delay_agrees_with_netem_despite_a_clock_offset(tmp_path):
     # runs 3 s ahead, so it starts 3 s early)
     seq = slave["rx_seq"].astype(int)
     fresh = (slave["t"] > 3.5) & (slave["rx_n"] > 0) & (np.diff(seq, prepend=-1) != 0)
-    rows = [(tau, t_ns, q) for tau, t_ns, q in zip(slave["tau_ts"][fresh], slave["t_ns"][fresh].astype(int), seq[fresh], strict=True)
-            if q in sent_ns and q in applied]  # fmt: skip
+    rows = [
+        (tau, t_ns, q)
+        for tau, t_ns, q in zip(slave["tau_ts"][fresh], slave["t_ns"][fresh].astype(int), seq[fresh], strict=True)
+        if q in sent_ns and q in applied
+    ]
     assert len(rows) > 1000  # ticks that took a new packet: 1490–2330 seen
     tau, t_ns, q = (np.array(c) for c in zip(*rows, strict=True))
     # the timestamp delay is the true one: from the master's send time to the slave's tick that took the

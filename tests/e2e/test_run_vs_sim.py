@@ -29,8 +29,12 @@ def test_run_agrees_with_sim_and_leaves_a_complete_recording(tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     real = json.loads((out / "metrics.json").read_text())
     sc = load_scenario(out / "scenario.toml")
-    sim = compute_metrics(simulate(sc).series, mode=sc.control.mode, max_position_m=sc.stability.max_position_m,
-                          growth_ratio=sc.stability.growth_ratio)  # fmt: skip
+    sim = compute_metrics(
+        simulate(sc).series,
+        mode=sc.control.mode,
+        max_position_m=sc.stability.max_position_m,
+        growth_ratio=sc.stability.growth_ratio,
+    )
     assert real["stable"] == sim["stable"]
     assert real["tracking_rmse"] == pytest.approx(sim["tracking_rmse"], rel=0.15), (real["tracking_rmse"], sim["tracking_rmse"])
     # the file alone holds every stream of the run, and the stations' loops kept their rate

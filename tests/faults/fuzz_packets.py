@@ -33,8 +33,32 @@ __all__ = ["Target", "mutation_fuzz", "seed_corpus"]
 
 SESSION = "fuzz"
 _VERDICTS = frozenset(("newest", "late", *DROP_REASONS))
-_INTERESTING = [math.nan, math.inf, -math.inf, -0.0, 1e12, 1e12 + 1, -1e12, 5e-324, 2**63, 2**64 - 1, -(2**63), 0, -1, True,
-                None, "", "x" * 257, b"\x00" * 8, [], [[1.0]], {"a": 1}, [0.0] * 17, SESSION, 1]  # fmt: skip
+_INTERESTING = [
+    math.nan,
+    math.inf,
+    -math.inf,
+    -0.0,
+    1e12,
+    1e12 + 1,
+    -1e12,
+    5e-324,
+    2**63,
+    2**64 - 1,
+    -(2**63),
+    0,
+    -1,
+    True,
+    None,
+    "",
+    "x" * 257,
+    b"\x00" * 8,
+    [],
+    [[1.0]],
+    {"a": 1},
+    [0.0] * 17,
+    SESSION,
+    1,
+]
 
 
 class Target:
@@ -84,9 +108,23 @@ class Target:
 
 
 def _same(a: WavePacket, b: WavePacket) -> bool:
-    return (a.session, a.direction, a.incarnation, a.seq, a.tick, a.send_ns, a.flags, a.e_wave, a.e_in, a.e_out) == (
-        b.session, b.direction, b.incarnation, b.seq, b.tick, b.send_ns, b.flags, b.e_wave, b.e_in, b.e_out,
-    ) and np.array_equal(np.asarray(a.w), np.asarray(b.w)) and np.array_equal(np.asarray(a.W), np.asarray(b.W))  # fmt: skip
+    return (
+        (a.session, a.direction, a.incarnation, a.seq, a.tick, a.send_ns, a.flags, a.e_wave, a.e_in, a.e_out)
+        == (
+            b.session,
+            b.direction,
+            b.incarnation,
+            b.seq,
+            b.tick,
+            b.send_ns,
+            b.flags,
+            b.e_wave,
+            b.e_in,
+            b.e_out,
+        )
+        and np.array_equal(np.asarray(a.w), np.asarray(b.w))
+        and np.array_equal(np.asarray(a.W), np.asarray(b.W))
+    )
 
 
 def seed_corpus() -> list[bytes]:

@@ -59,9 +59,22 @@ def _not_a_map(t: Template, rng: random.Random) -> bytes:
 
 def _bad_type(t: Template, rng: random.Random) -> bytes:
     key, value = rng.choice(
-        [("seq", "1"), ("seq", 1.0), ("tick", None), ("inc", True), ("t", [1]), ("w", "0.1"), ("W", {"a": 1}), ("ew", "x"),
-         ("ei", False), ("sid", 5), ("f", 0.5), ("w", [True] * len(t["w"])), ("W", ["1"] * len(t["w"]))]
-    )  # fmt: skip
+        [
+            ("seq", "1"),
+            ("seq", 1.0),
+            ("tick", None),
+            ("inc", True),
+            ("t", [1]),
+            ("w", "0.1"),
+            ("W", {"a": 1}),
+            ("ew", "x"),
+            ("ei", False),
+            ("sid", 5),
+            ("f", 0.5),
+            ("w", [True] * len(t["w"])),
+            ("W", ["1"] * len(t["w"])),
+        ]
+    )
     return _with(t, **{key: value})
 
 
@@ -79,9 +92,17 @@ def _non_finite(t: Template, rng: random.Random) -> bytes:
 
 def _out_of_range(t: Template, rng: random.Random) -> bytes:
     key, value = rng.choice(
-        [("seq", -1), ("inc", -(2**63)), ("t", -5), ("tick", -1), ("f", -1), ("w", [1e13]), ("W", [-(2.0**64)]),
-         ("w", [float(2**64 - 1)])]
-    )  # fmt: skip
+        [
+            ("seq", -1),
+            ("inc", -(2**63)),
+            ("t", -5),
+            ("tick", -1),
+            ("f", -1),
+            ("w", [1e13]),
+            ("W", [-(2.0**64)]),
+            ("w", [float(2**64 - 1)]),
+        ]
+    )
     if key in ("w", "W"):
         value = value * len(t["w"])
     return _with(t, **{key: value})

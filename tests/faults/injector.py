@@ -34,8 +34,17 @@ class Capture:
     ahead of the last one kept (replays, and jumps further than 10 s at 1 kHz, are not).
     """
 
-    def __init__(self, session: zenoh.Session, key: str, *, sid: str, direction: int, dof: int = 1, keep_s: float = 8.0,
-                 rate_hz: float = 1000.0):  # fmt: skip
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key: str,
+        *,
+        sid: str,
+        direction: int,
+        dof: int = 1,
+        keep_s: float = 8.0,
+        rate_hz: float = 1000.0,
+    ):
         self.lock = threading.Lock()
         self.history: deque[tuple[int, bytes]] = deque(maxlen=int(keep_s * rate_hz * 1.5))
         self._want = (sid, direction, dof)
@@ -72,8 +81,16 @@ class Capture:
         self.sub.undeclare()
 
 
-def inject(session: zenoh.Session, key: str, capture: Capture, *, seconds: float, rate_hz: float = 1000.0,
-           reasons: Iterable[str] = ALL_REASONS, seed: int = 0) -> Counter:  # fmt: skip
+def inject(
+    session: zenoh.Session,
+    key: str,
+    capture: Capture,
+    *,
+    seconds: float,
+    rate_hz: float = 1000.0,
+    reasons: Iterable[str] = ALL_REASONS,
+    seed: int = 0,
+) -> Counter:
     """Publish hostile packets on ``key`` for ``seconds`` at ``rate_hz``, cycling through ``reasons``; returns what was sent."""
     rng = random.Random(seed)
     pub = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)

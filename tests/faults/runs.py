@@ -160,8 +160,15 @@ def _port_open(port: int) -> bool:
         return s.connect_ex(("127.0.0.1", port)) == 0
 
 
-def run_with_actions(scenario: Path, out: Path, session: str, actions: Callable[[Session], object] | None = None,
-                     *, netem: bool = True, extra_args: dict[str, list[str]] | None = None) -> RunResult:  # fmt: skip
+def run_with_actions(
+    scenario: Path,
+    out: Path,
+    session: str,
+    actions: Callable[[Session], object] | None = None,
+    *,
+    netem: bool = True,
+    extra_args: dict[str, list[str]] | None = None,
+) -> RunResult:
     """``wavetele run`` in this process, with ``actions(Session)`` on a thread inside the session while it runs."""
     from wavetele.stack.run import RunConfig, run
 
@@ -208,8 +215,13 @@ def start_cli_run(scenario: Path, out: Path, session: str, *args: str, log: Path
     """``wavetele run`` as a command in its own process group (stdout+stderr to ``log``)."""
     log = log or out.parent / f"{out.name}.run.log"
     with log.open("wb") as fh:
-        return subprocess.Popen([*WAVETELE, "run", str(scenario), "--out", str(out), "--session", session, "--quiet", *args],
-                                stdout=fh, stderr=subprocess.STDOUT, start_new_session=True, cwd=ROOT)  # fmt: skip
+        return subprocess.Popen(
+            [*WAVETELE, "run", str(scenario), "--out", str(out), "--session", session, "--quiet", *args],
+            stdout=fh,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            cwd=ROOT,
+        )
 
 
 def _cmdline(pid: int) -> list[str]:

@@ -156,8 +156,15 @@ def test_bad_scenarios_through_the_commands(tmp_path, bad_scenario, command):
 
 
 @pytest.mark.parametrize("command", ["sim", "run"])
-@pytest.mark.parametrize(("flag", "value", "must"), [("--duration", "-3", "--duration"), ("--set", "run.rate_hz=5", "run.rate_hz"),
-                                                       ("--set", "nonsense", "KEY=VALUE"), ("--mode", "telepathy", "telepathy")])  # fmt: skip
+@pytest.mark.parametrize(
+    ("flag", "value", "must"),
+    [
+        ("--duration", "-3", "--duration"),
+        ("--set", "run.rate_hz=5", "run.rate_hz"),
+        ("--set", "nonsense", "KEY=VALUE"),
+        ("--mode", "telepathy", "telepathy"),
+    ],
+)
 def test_bad_flags_are_exit_2_and_write_nothing(tmp_path, command, flag, value, must):
     out = tmp_path / "out"
     r = _sh(command, "paper-fig4", flag, value, "--out", str(out), "--quiet")

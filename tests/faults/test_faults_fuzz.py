@@ -42,8 +42,20 @@ def test_atheris_coverage_guided_run(tmp_path):
     corpus = tmp_path / "corpus"
     subprocess.run([sys.executable, "-m", "faults.fuzz_packets", "--write-corpus", str(corpus)], cwd=ROOT / "tests", check=True)
     seconds = max(1, round(BUDGET_S / 2))
-    r = subprocess.run([sys.executable, "-m", "faults.fuzz_packets", f"-max_total_time={seconds}", "-rss_limit_mb=2048",
-                        f"-artifact_prefix={tmp_path}/", str(corpus)], cwd=ROOT, capture_output=True, text=True,
-                       timeout=seconds + 50)  # fmt: skip
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "faults.fuzz_packets",
+            f"-max_total_time={seconds}",
+            "-rss_limit_mb=2048",
+            f"-artifact_prefix={tmp_path}/",
+            str(corpus),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=seconds + 50,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     assert "Done" in r.stderr, r.stderr[-2000:]

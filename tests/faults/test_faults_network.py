@@ -118,9 +118,14 @@ def faulted(tmp_path_factory) -> dict:
     fates = np.array([r["fate"] for r in truth])
     copies = np.array([r["copy"] for r in truth])
     mt_t = tb.t("master")
-    figures: dict = {"baseline_p99_m": float(np.percentile(base, 99)), "bound_m": max(strict, TRACKING_M),
-                     "strict_bound_m": strict, "acks_s": res.actions, "channel_energy_min_J": res.metrics.get("channel_energy_min"),
-                     "channel_generated_energy_J": res.metrics.get("channel_generated_energy")}  # fmt: skip
+    figures: dict = {
+        "baseline_p99_m": float(np.percentile(base, 99)),
+        "bound_m": max(strict, TRACKING_M),
+        "strict_bound_m": strict,
+        "acks_s": res.actions,
+        "channel_energy_min_J": res.metrics.get("channel_energy_min"),
+        "channel_generated_energy_J": res.metrics.get("channel_generated_energy"),
+    }
     for name, a, b, effect_end in PHASES:
         inside = _window(arr, a, b)
         counts = {f: int(np.sum(inside & (fates == f))) for f in ("delivered", "blackout", "loss")}
@@ -130,12 +135,17 @@ def faulted(tmp_path_factory) -> dict:
         dev = np.abs(signed - before)
         strict_s = recovery_time(t, dev, effect_end, strict)
         faded = _window(mt_t, a, effect_end + 3.0) & (tb.master["fade"] < 1.0)
-        figures[name] = {"window_s": [a, b], "effect_end_s": effect_end, "offset_before_m": before - base_offset,
-                         "recovery_s": recovery_time(t, dev, effect_end, figures["bound_m"]),
-                         "recovery_strict_s": strict_s if strict_s is not None and strict_s <= RECOVERY_WINDOW_S - 1.0 else None,
-                         "peak_error_m": float(np.nanmax(dev[_window(t, a, effect_end + 0.5)])), "packets_in_window": counts,
-                         "master_faded_ms": float(np.sum(faded)),
-                         "residual_offset_m": float(np.nanmean(signed[_window(t, effect_end + 4.0, effect_end + 6.0)])) - before}  # fmt: skip
+        figures[name] = {
+            "window_s": [a, b],
+            "effect_end_s": effect_end,
+            "offset_before_m": before - base_offset,
+            "recovery_s": recovery_time(t, dev, effect_end, figures["bound_m"]),
+            "recovery_strict_s": strict_s if strict_s is not None and strict_s <= RECOVERY_WINDOW_S - 1.0 else None,
+            "peak_error_m": float(np.nanmax(dev[_window(t, a, effect_end + 0.5)])),
+            "packets_in_window": counts,
+            "master_faded_ms": float(np.sum(faded)),
+            "residual_offset_m": float(np.nanmean(signed[_window(t, effect_end + 4.0, effect_end + 6.0)])) - before,
+        }
     st = tb.t("slave")
     quiet = _window(st, SILENCE[0], SILENCE[1])
     figures["silence_drift_m"] = float(np.max(np.abs(tb.slave["x"][quiet] - tb.slave["x"][quiet][0])))
@@ -191,8 +201,12 @@ def test_the_recording_holds_every_packet_the_stations_sent_and_what_netem_deliv
     for direction, key in (("forward", "m2s/recv"), ("backward", "s2m/recv")):
         fates = rec.maps("netem/state")[-1]["directions"][direction]["fates"]
         recorded, records = rec.channels[rec.topic(key)].count, sum(n for (d, _), n in truth.items() if d == direction)
-        figures[direction] = {"delivered": fates["delivered"], "recorded": recorded, "fates": sum(fates.values()),
-                              "truth_records": records}  # fmt: skip
+        figures[direction] = {
+            "delivered": fates["delivered"],
+            "recorded": recorded,
+            "fates": sum(fates.values()),
+            "truth_records": records,
+        }
     report("network-faults-recording", **figures)
     for direction, f in figures.items():
         assert 0.90 * f["delivered"] <= f["recorded"] <= f["delivered"], (direction, f)

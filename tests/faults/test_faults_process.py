@@ -77,8 +77,12 @@ def _rest_figures(slave: dict[str, np.ndarray], t_kill: int, settle_s: float = 2
     assert np.any(late), "the recording ends before the slave could settle"
     rest = _first_ns(s, (np.abs(s["v"]) < 1e-3) & (s["t_ns"] >= hold))
     x_hold = float(s["x"][s["t_ns"] >= hold][0])
-    return {"hold_ms": (hold - t_kill) / 1e6, "rest_ms": None if rest is None else (rest - t_kill) / 1e6,
-            "v_after_settle_max": float(np.max(np.abs(s["v"][late]))), "drift_after_hold_m": float(np.max(np.abs(s["x"][late] - x_hold)))}  # fmt: skip
+    return {
+        "hold_ms": (hold - t_kill) / 1e6,
+        "rest_ms": None if rest is None else (rest - t_kill) / 1e6,
+        "v_after_settle_max": float(np.max(np.abs(s["v"][late]))),
+        "drift_after_hold_m": float(np.max(np.abs(s["x"][late] - x_hold))),
+    }
 
 
 @pytest.mark.timeout(240)
@@ -92,8 +96,22 @@ def test_slave_killed_master_fades_then_a_restarted_slave_resumes_the_session(tm
         pid, _ = children(s.keys.session)["slave"]
         box["kill"] = kill9(pid)
         s.at(5.0)
-        argv = [*WAVETELE, "slave", str(out / "scenario.toml"), "--duration", "0", "--session", s.keys.session, "--quiet",
-                "--connect", s.endpoint, "--listen", "tcp/127.0.0.1:0", "--summary-json", str(tmp_path / "slave2.json")]  # fmt: skip
+        argv = [
+            *WAVETELE,
+            "slave",
+            str(out / "scenario.toml"),
+            "--duration",
+            "0",
+            "--session",
+            s.keys.session,
+            "--quiet",
+            "--connect",
+            s.endpoint,
+            "--listen",
+            "tcp/127.0.0.1:0",
+            "--summary-json",
+            str(tmp_path / "slave2.json"),
+        ]
         with (tmp_path / "slave2.log").open("wb") as log:
             box["slave2"] = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
         box["restart"] = time.time_ns()
@@ -154,8 +172,12 @@ def test_netem_then_recorder_killed_stations_hold_and_the_recording_is_recoverab
     assert lost_s < 1.6, f"the recovered file ends {lost_s:.2f} s before the kill (flush every 1 s)"
     fade = _fade_figures(tb.master, t_netem)
     rest = _rest_figures(tb.slave, t_netem)
-    figures = {**fade, **{f"slave_{k}": v for k, v in rest.items()}, "recording_lost_before_kill_s": lost_s,
-               "recovered_messages": Recording(fixed).message_count}  # fmt: skip
+    figures = {
+        **fade,
+        **{f"slave_{k}": v for k, v in rest.items()},
+        "recording_lost_before_kill_s": lost_s,
+        "recovered_messages": Recording(fixed).message_count,
+    }
     report("netem-kill-recorder-kill", **figures)
     assert fade["detect_ms"] <= DETECT_MS and fade["fade_ms"] <= FADE_MS, figures
     assert rest["hold_ms"] <= DETECT_MS and rest["v_after_settle_max"] < 1e-3, figures

@@ -146,21 +146,28 @@ def test_disk_full_at_start_fails_at_once_naming_the_cause(tmp_path):
     out = tmp_path / "run"
     out.mkdir()
     (out / "run.mcap").symlink_to("/dev/full")
-    r = subprocess.run([*WAVETELE, "run", str(sc_path), "--out", str(out), "--quiet", "--session", "faults-full"],
-                       capture_output=True, text=True, timeout=100, cwd=ROOT)  # fmt: skip
+    r = subprocess.run(
+        [*WAVETELE, "run", str(sc_path), "--out", str(out), "--quiet", "--session", "faults-full"],
+        capture_output=True,
+        text=True,
+        timeout=100,
+        cwd=ROOT,
+    )
     assert r.returncode != 0
     assert "record exited before it was ready" in r.stderr and "No space left on device" in r.stderr, r.stderr[-2000:]
     assert children("faults-full") == {}
 
 
-@pytest.mark.parametrize("make", [lambda tmp: tmp / "a-file" / "run", lambda tmp: "/proc/wavetele-cannot-be-here"],
-                         ids=["under-a-file", "in-proc"])  # fmt: skip
+@pytest.mark.parametrize(
+    "make", [lambda tmp: tmp / "a-file" / "run", lambda tmp: "/proc/wavetele-cannot-be-here"], ids=["under-a-file", "in-proc"]
+)
 @pytest.mark.timeout(60)
 def test_an_output_folder_that_cannot_be_made_is_a_clear_error(tmp_path, make):
     (tmp_path / "a-file").write_text("not a folder")
     sc_path = write_scenario(tmp_path / "r.toml", 5.0)
     out = make(tmp_path)
-    r = subprocess.run([*WAVETELE, "run", str(sc_path), "--out", str(out), "--quiet"], capture_output=True, text=True,
-                       timeout=50, cwd=ROOT)  # fmt: skip
+    r = subprocess.run(
+        [*WAVETELE, "run", str(sc_path), "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=50, cwd=ROOT
+    )
     assert r.returncode == 2, f"exit {r.returncode}:\n{r.stderr[-1500:]}"
     assert "Traceback" not in r.stderr and str(out) in r.stderr, r.stderr[-1500:]

@@ -103,8 +103,23 @@ def start_proxy(tmp_path: Path) -> Iterator[Callable[..., Proxy]]:
         cfg.write_text(dumps(to_dict(net)), encoding="utf-8")
         # SCHED_FIFO as ``wavetele run`` starts it: the release thread sleeps to each due time, and on a busy machine only
         # a real-time thread wakes within tens of µs (refused without root: then the timing asserts see normal scheduling)
-        argv = [sys.executable, "-m", "wavetele.cli", "netem", "--config", str(cfg), "--session", name,
-                "--listen", proxy_ep, "--connect", own_ep, "--rt-priority", "10", *extra]  # fmt: skip
+        argv = [
+            sys.executable,
+            "-m",
+            "wavetele.cli",
+            "netem",
+            "--config",
+            str(cfg),
+            "--session",
+            name,
+            "--listen",
+            proxy_ep,
+            "--connect",
+            own_ep,
+            "--rt-priority",
+            "10",
+            *extra,
+        ]
         got = Collected()
         session = zenoh.open(session_conf(own_ep, proxy_ep))
         proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -118,8 +133,9 @@ def start_proxy(tmp_path: Path) -> Iterator[Callable[..., Proxy]]:
         session.declare_subscriber(keys.truth, lambda s: got.truth.extend(unpack_batch(s.payload.to_bytes()).maps()))
         session.declare_subscriber(keys.netem_state, lambda s: got.states.append(unpack(s.payload.to_bytes())))
         session.declare_subscriber(keys.meta("netem"), lambda s: got.meta.append(unpack(s.payload.to_bytes())))
-        session.declare_subscriber(f"{keys.base}/*/recv",
-                                   lambda s: got.recv.append((str(s.key_expr), s.payload.to_bytes(), time.time_ns())))  # fmt: skip
+        session.declare_subscriber(
+            f"{keys.base}/*/recv", lambda s: got.recv.append((str(s.key_expr), s.payload.to_bytes(), time.time_ns()))
+        )
         wait_for(lambda: got.alive.is_set() or proc.poll() is not None, READY_TIMEOUT_S, "the proxy's liveliness token")
         if proc.poll() is not None:
             pytest.fail(f"netem exited with {proc.returncode} before it was ready: {proc.communicate()[1]}")

@@ -18,11 +18,14 @@ from wavetele.netem.control import get_config, set_config
 
 pytestmark = pytest.mark.integration
 
-NET = load(NetworkConfig, {
-    "seed": 11,
-    "forward": {"delay": {"kind": "constant", "value_s": 0.05}},
-    "backward": {"delay": {"kind": "constant", "value_s": 0.02}, "loss": {"kind": "bernoulli", "p": 0.2}},
-})  # fmt: skip
+NET = load(
+    NetworkConfig,
+    {
+        "seed": 11,
+        "forward": {"delay": {"kind": "constant", "value_s": 0.05}},
+        "backward": {"delay": {"kind": "constant", "value_s": 0.02}, "loss": {"kind": "bernoulli", "p": 0.2}},
+    },
+)
 
 
 def send(proxy: Proxy, n: int, *, rate_hz: float = 1000.0, directions: tuple[str, ...] = ("m2s", "s2m")) -> dict:
@@ -132,8 +135,18 @@ def test_runtime_control_get_partial_update_and_refusal(start_proxy):
     wait_for(lambda: any(m["config_hash"] == wanted for m in proxy.got.meta), 5.0, "meta with the new config hash")
 
     # the command-line client talks to the same queryable
-    argv = [sys.executable, "-m", "wavetele.cli", "netem", "--session", proxy.keys.session, "--connect", proxy.endpoint,
-            "--listen", "tcp/127.0.0.1:0"]  # fmt: skip
+    argv = [
+        sys.executable,
+        "-m",
+        "wavetele.cli",
+        "netem",
+        "--session",
+        proxy.keys.session,
+        "--connect",
+        proxy.endpoint,
+        "--listen",
+        "tcp/127.0.0.1:0",
+    ]
     got = subprocess.run([*argv, "--get-config"], capture_output=True, text=True, timeout=READY_TIMEOUT_S)
     assert got.returncode == 0, got.stderr
     assert json.loads(got.stdout) == expected

@@ -26,13 +26,20 @@ FWD = Pair("forward", "a/sent", "a/recv")
 BWD = Pair("backward", "b/sent", "b/recv")
 EPOCH = 1_700_000_000_000_000_000
 
-JITTERY = load(NetworkConfig, {
-    "seed": 5,
-    "forward": {"delay": {"kind": "sine", "mean_s": 0.1, "amplitude_s": 0.05, "period_s": 1.0},
-                "jitter": {"kind": "normal", "jitter_s": 0.01, "correlation": 0.5},
-                "loss": {"kind": "gilbert-elliott", "p": 0.05, "r": 0.3}, "duplicate": 0.05, "ordering": "free"},
-    "backward": {"delay": {"kind": "constant", "value_s": 0.02}, "loss": {"kind": "bernoulli", "p": 0.1}},
-})  # fmt: skip
+JITTERY = load(
+    NetworkConfig,
+    {
+        "seed": 5,
+        "forward": {
+            "delay": {"kind": "sine", "mean_s": 0.1, "amplitude_s": 0.05, "period_s": 1.0},
+            "jitter": {"kind": "normal", "jitter_s": 0.01, "correlation": 0.5},
+            "loss": {"kind": "gilbert-elliott", "p": 0.05, "r": 0.3},
+            "duplicate": 0.05,
+            "ordering": "free",
+        },
+        "backward": {"delay": {"kind": "constant", "value_s": 0.02}, "loss": {"kind": "bernoulli", "p": 0.1}},
+    },
+)
 
 
 # --- histogram ---------------------------------------------------------------------------------

@@ -105,8 +105,14 @@ def zsession(endpoint: str) -> Iterator[Callable[[str], zenoh.Session]]:
 def recorder_argv(
     out: Path, session: str, *, listen: str | None = None, connect: str | None = None, extra: tuple = ()
 ) -> list[str]:
-    return [*WAVETELE, "record", "--out", str(out), *local_argv(session, listen=[listen] if listen else None,
-                                                                 connect=[connect] if connect else None), *extra]  # fmt: skip
+    return [
+        *WAVETELE,
+        "record",
+        "--out",
+        str(out),
+        *local_argv(session, listen=[listen] if listen else None, connect=[connect] if connect else None),
+        *extra,
+    ]
 
 
 def wait_recorder(zs: zenoh.Session, session: str, proc: subprocess.Popen, timeout_s: float = 20.0) -> dict:

@@ -21,8 +21,18 @@ LIMIT_BYTES = 300_000
 def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
-        cmd = [sys.executable, "-m", "wavetele.cli", "run", str(HERE / "sample_scenario.toml"), "--out", str(out), "--quiet",
-               "--session", "sample"]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "wavetele.cli",
+            "run",
+            str(HERE / "sample_scenario.toml"),
+            "--out",
+            str(out),
+            "--quiet",
+            "--session",
+            "sample",
+        ]
         subprocess.run(cmd, check=True, timeout=120)
         size = (out / "run.mcap").stat().st_size
         if size > LIMIT_BYTES:

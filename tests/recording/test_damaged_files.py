@@ -112,8 +112,9 @@ def test_recover_any_cut_point(tmp_path, synth_file, cut):
 
 def test_recover_cli_reports_the_count_and_refuses_to_overwrite_its_input(killed, tmp_path):
     path, _ = killed
-    res = subprocess.run([*WAVETELE, "recover", str(path), "-o", str(tmp_path / "out.mcap")], capture_output=True, text=True,
-                         timeout=60)  # fmt: skip
+    res = subprocess.run(
+        [*WAVETELE, "recover", str(path), "-o", str(tmp_path / "out.mcap")], capture_output=True, text=True, timeout=60
+    )
     assert res.returncode == 0, res.stderr
     assert "recovered 200 messages" in res.stdout
     copy = tmp_path / "same.mcap"

@@ -82,10 +82,15 @@ def test_export_keeps_times_sequence_metadata_and_attachments(exported, synth_fi
 
 
 def test_export_cli_needs_a_format(synth_file, tmp_path):
-    res = subprocess.run([*WAVETELE, "export", str(synth_file), "-o", str(tmp_path / "x.mcap")], capture_output=True, text=True,
-                         timeout=60)  # fmt: skip
+    res = subprocess.run(
+        [*WAVETELE, "export", str(synth_file), "-o", str(tmp_path / "x.mcap")], capture_output=True, text=True, timeout=60
+    )
     assert res.returncode == 2 and "--foxglove" in res.stderr
-    res = subprocess.run([*WAVETELE, "export", str(synth_file), "--foxglove", "--quiet", "--keys", "state/*", "-o", str(tmp_path / "x.mcap")],
-                         capture_output=True, text=True, timeout=60)  # fmt: skip
+    res = subprocess.run(
+        [*WAVETELE, "export", str(synth_file), "--foxglove", "--quiet", "--keys", "state/*", "-o", str(tmp_path / "x.mcap")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert res.returncode == 0, res.stderr
     assert {c.key for c in Recording(tmp_path / "x.mcap").channels.values()} == {"state/master", "state/slave"}

@@ -81,8 +81,9 @@ def test_analysis_of_a_synthetic_recording_gives_the_sim_metric_keys(synth_file,
 
 @pytest.mark.timeout(120)
 def test_analyze_cli_on_the_sample(tmp_path):
-    res = subprocess.run([*WAVETELE, "analyze", str(SAMPLE), "--out", str(tmp_path / "a"), "--quiet"], capture_output=True,
-                         text=True, timeout=110)  # fmt: skip
+    res = subprocess.run(
+        [*WAVETELE, "analyze", str(SAMPLE), "--out", str(tmp_path / "a"), "--quiet"], capture_output=True, text=True, timeout=110
+    )
     assert res.returncode == 0, res.stderr
     metrics = json.loads((tmp_path / "a" / "metrics.json").read_text())
     assert metrics["source"]["scenario_from"] == "recorded"

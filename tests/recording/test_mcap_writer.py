@@ -72,8 +72,10 @@ def _content(data: bytes) -> dict:
     reader = make_reader(io.BytesIO(data), validate_crcs=True)
     summary = reader.get_summary()
     stats = summary.statistics
-    messages = [(ch.topic, ch.message_encoding, ch.schema_id, m.log_time, m.publish_time, m.sequence, m.data)
-                for _, ch, m in reader.iter_messages(log_time_order=True)]  # fmt: skip
+    messages = [
+        (ch.topic, ch.message_encoding, ch.schema_id, m.log_time, m.publish_time, m.sequence, m.data)
+        for _, ch, m in reader.iter_messages(log_time_order=True)
+    ]
     return {
         "messages": messages,
         "channels": {c.id: (c.topic, c.message_encoding, c.schema_id) for c in summary.channels.values()},

@@ -26,16 +26,37 @@ from wavetele.recording.reader import Recording
 pytestmark = pytest.mark.e2e
 
 
-def _start_publishers(procs, tmp_path, session: str, endpoint: str, duration_s: float, roles_per_process: list[list[str]],
-                      *, first_listens: bool = False) -> int:  # fmt: skip
+def _start_publishers(
+    procs,
+    tmp_path,
+    session: str,
+    endpoint: str,
+    duration_s: float,
+    roles_per_process: list[list[str]],
+    *,
+    first_listens: bool = False,
+) -> int:
     """Publisher processes for these roles, all with one start time; the first is the rendezvous if ``first_listens``."""
     start_ns = time.time_ns() + 3_000_000_000
     for i, roles in enumerate(roles_per_process):
         rendezvous = first_listens and i == 0
         listen = [endpoint] if rendezvous else None
         connect = None if rendezvous else [endpoint]
-        procs.start(f"synth{i}", [*SYNTH, "--roles", *roles, "--duration", str(duration_s), "--start-at-ns", str(start_ns),
-                                  "--report", str(tmp_path / f"report{i}.json"), *local_argv(session, listen=listen, connect=connect)])  # fmt: skip
+        procs.start(
+            f"synth{i}",
+            [
+                *SYNTH,
+                "--roles",
+                *roles,
+                "--duration",
+                str(duration_s),
+                "--start-at-ns",
+                str(start_ns),
+                "--report",
+                str(tmp_path / f"report{i}.json"),
+                *local_argv(session, listen=listen, connect=connect),
+            ],
+        )
     return start_ns
 
 

@@ -90,12 +90,34 @@ def test_replay_into_a_fresh_recorder_gives_the_same_counts_and_bytes(procs, tmp
     wait_recorder(zs, session, rec)
     want = _counts_and_digests(SAMPLE, NOT_REPLAYED)
     report = tmp_path / "report.json"
-    procs.start("replay", [*WAVETELE, "replay", str(SAMPLE), "--remap", "wavetele/sample/=wavetele/replay1/", "--wait-subscribers",
-                           "10", "--report", str(report), *local_argv(session, connect=[endpoint])])  # fmt: skip
+    procs.start(
+        "replay",
+        [
+            *WAVETELE,
+            "replay",
+            str(SAMPLE),
+            "--remap",
+            "wavetele/sample/=wavetele/replay1/",
+            "--wait-subscribers",
+            "10",
+            "--report",
+            str(report),
+            *local_argv(session, connect=[endpoint]),
+        ],
+    )
     assert procs.wait("replay", 60) == 0, procs.log("replay")
     total = sum(n for n, _ in want.values())
-    wait_for(lambda: (s := query_status(zs, session, 0.5)) and s["written"] - s["per_key"].get(f"wavetele/{session}/meta/record", 0)
-             - sum(n for k, n in s["per_key"].items() if "/alive/" in k) >= total, 20, "the replayed messages")  # fmt: skip
+    wait_for(
+        lambda: (
+            (s := query_status(zs, session, 0.5))
+            and s["written"]
+            - s["per_key"].get(f"wavetele/{session}/meta/record", 0)
+            - sum(n for k, n in s["per_key"].items() if "/alive/" in k)
+            >= total
+        ),
+        20,
+        "the replayed messages",
+    )
     procs.signal("record", signal.SIGINT)
     assert procs.wait("record") == 0, procs.log("record")
     assert _counts_and_digests(out, NOT_REPLAYED) == want
@@ -114,9 +136,26 @@ def test_start_paused_waits_for_sigusr1_and_rate_scales_time(procs, tmp_path, en
     zs = zsession(session)
     wait_recorder(zs, session, rec)
     report = tmp_path / "report.json"
-    replay = procs.start("replay", [*WAVETELE, "replay", str(SAMPLE), "--keys", "m2s/sent", "--rate", "4", "--start-paused",
-                                    "--remap", "wavetele/sample/=wavetele/paused/", "--wait-subscribers", "10",
-                                    "--report", str(report), *local_argv(session, connect=[endpoint])])  # fmt: skip
+    replay = procs.start(
+        "replay",
+        [
+            *WAVETELE,
+            "replay",
+            str(SAMPLE),
+            "--keys",
+            "m2s/sent",
+            "--rate",
+            "4",
+            "--start-paused",
+            "--remap",
+            "wavetele/sample/=wavetele/paused/",
+            "--wait-subscribers",
+            "10",
+            "--report",
+            str(report),
+            *local_argv(session, connect=[endpoint]),
+        ],
+    )
     wait_for(lambda: "paused" in procs.log("replay"), 30, "the replay to pause")
     assert str(replay.pid) in procs.log("replay")
     key = f"wavetele/{session}/m2s/sent"
@@ -137,8 +176,9 @@ def test_recorded_master_stream_drives_a_live_slave(procs, tmp_path, endpoint, z
     session = "sample"  # the packets carry their session: a slave only accepts them in the recorded one
     out = tmp_path / "driven.mcap"
     scenario = Path(__file__).with_name("sample_scenario.toml")
-    slave = procs.start("slave", [*WAVETELE, "slave", str(scenario), "--direct", "--duration", "0",
-                                  *local_argv(session, listen=[endpoint])])  # fmt: skip
+    slave = procs.start(
+        "slave", [*WAVETELE, "slave", str(scenario), "--direct", "--duration", "0", *local_argv(session, listen=[endpoint])]
+    )
     rec = procs.start("record", recorder_argv(out, session, connect=endpoint, extra=("--quiet",)))
     zs = zsession(session)
     wait_recorder(zs, session, rec)
@@ -147,9 +187,24 @@ def test_recorded_master_stream_drives_a_live_slave(procs, tmp_path, endpoint, z
         30,
         "the slave's telemetry",
     )
-    procs.start("replay", [*WAVETELE, "replay", str(SAMPLE), "--keys", "m2s/sent", "--keys", "state/master", "--keys", "alive/master",
-                           "--tokens", "--wait-subscribers", "10",
-                           *local_argv(session, connect=[endpoint])])  # fmt: skip
+    procs.start(
+        "replay",
+        [
+            *WAVETELE,
+            "replay",
+            str(SAMPLE),
+            "--keys",
+            "m2s/sent",
+            "--keys",
+            "state/master",
+            "--keys",
+            "alive/master",
+            "--tokens",
+            "--wait-subscribers",
+            "10",
+            *local_argv(session, connect=[endpoint]),
+        ],
+    )
     assert procs.wait("replay", 60) == 0, procs.log("replay")
     procs.signal("slave", signal.SIGINT)
     assert procs.wait("slave", 30) == 0, procs.log("slave")

@@ -12,8 +12,7 @@ from hypothesis import strategies as st
 
 from wavetele.recording.sample_ring import SampleRing
 
-_OPS = st.lists(st.one_of(st.tuples(st.just("put"), st.integers(0, 5), st.binary(max_size=300)), st.just(("get",))),
-                max_size=400)  # fmt: skip
+_OPS = st.lists(st.one_of(st.tuples(st.just("put"), st.integers(0, 5), st.binary(max_size=300)), st.just(("get",))), max_size=400)
 
 
 @settings(max_examples=200, deadline=None)

@@ -58,8 +58,15 @@ def test_the_generated_configs_are_accepted_by_zenoh(tmp_path):
 def test_the_acl_grants_each_role_only_its_own_keys():
     a = acl("s1")
     rules = {r["id"]: r for r in a["rules"]}
-    grants = {p["subjects"][0]: [k for rid in p["rules"] for k in rules[rid]["key_exprs"] if "put" in rules[rid]["messages"]
-                                 and "ingress" in rules[rid]["flows"]] for p in a["policies"]}  # fmt: skip
+    grants = {
+        p["subjects"][0]: [
+            k
+            for rid in p["rules"]
+            for k in rules[rid]["key_exprs"]
+            if "put" in rules[rid]["messages"] and "ingress" in rules[rid]["flows"]
+        ]
+        for p in a["policies"]
+    }
     assert grants["master"] == ["wavetele/s1/m2s/sent", "wavetele/s1/state/master", "wavetele/s1/meta/master"]
     assert "wavetele/s1/m2s/recv" in grants["netem"] and "wavetele/s1/m2s/sent" not in grants["netem"]
     assert grants.get("members") == [] and "observer" not in grants
@@ -68,18 +75,38 @@ def test_the_acl_grants_each_role_only_its_own_keys():
 
 @pytest.mark.skipif(BACKEND is None, reason="no certificate backend: neither the cryptography package nor openssl")
 def test_the_certificate_command_makes_verifiable_material(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "wavetele.kit.security.certs", str(tmp_path / "m"), "--session", "lab",
-                        "--router", "192.0.2.7:7448", "--roles", "router", "slave"], capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "wavetele.kit.security.certs",
+            str(tmp_path / "m"),
+            "--session",
+            "lab",
+            "--router",
+            "192.0.2.7:7448",
+            "--roles",
+            "router",
+            "slave",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert r.returncode == 0, r.stderr
     names = sorted(p.name for p in (tmp_path / "m").iterdir())
     assert names == ["ca.key", "ca.pem", "router.json5", "router.key", "router.pem", "slave.json5", "slave.key", "slave.pem"]
     assert (tmp_path / "m" / "slave.key").stat().st_mode & 0o077 == 0, "private keys are readable by others"
     if shutil.which("openssl"):
-        v = subprocess.run(["openssl", "verify", "-CAfile", str(tmp_path / "m" / "ca.pem"), str(tmp_path / "m" / "slave.pem")],
-                           capture_output=True, text=True)  # fmt: skip
+        v = subprocess.run(
+            ["openssl", "verify", "-CAfile", str(tmp_path / "m" / "ca.pem"), str(tmp_path / "m" / "slave.pem")],
+            capture_output=True,
+            text=True,
+        )
         assert v.returncode == 0 and "OK" in v.stdout
-        text = subprocess.run(["openssl", "x509", "-in", str(tmp_path / "m" / "router.pem"), "-noout", "-text"],
-                              capture_output=True, text=True).stdout  # fmt: skip
+        text = subprocess.run(
+            ["openssl", "x509", "-in", str(tmp_path / "m" / "router.pem"), "-noout", "-text"], capture_output=True, text=True
+        ).stdout
         assert "CN = router" in text and "IP Address:192.0.2.7" in text
 
 
@@ -99,24 +126,57 @@ def test_strangers_cannot_connect_and_members_cannot_disturb(tmp_path):
         make_cert(evil, "master", hosts=(net.addr_b,))
         strangers = {
             "foreign-ca": _json5(tmp_path / "foreign.json5", client_config(evil, "master", router=router_ep)),
-            "no-certificate": _json5(tmp_path / "nocert.json5", {**client_config(certs, "master", router=router_ep),
-                                     "transport": {"link": {"tls": {"root_ca_certificate": str(certs / "ca.pem"),
-                                                                    "enable_mtls": True}}}}),
-            "plain-tcp": _json5(tmp_path / "tcp.json5", {"mode": "client", "connect": {"endpoints": [f"tcp/{router_ep}"]},
-                                                          "scouting": {"multicast": {"enabled": False}}}),
-        }  # fmt: skip
+            "no-certificate": _json5(
+                tmp_path / "nocert.json5",
+                {
+                    **client_config(certs, "master", router=router_ep),
+                    "transport": {"link": {"tls": {"root_ca_certificate": str(certs / "ca.pem"), "enable_mtls": True}}},
+                },
+            ),
+            "plain-tcp": _json5(
+                tmp_path / "tcp.json5",
+                {"mode": "client", "connect": {"endpoints": [f"tcp/{router_ep}"]}, "scouting": {"multicast": {"enabled": False}}},
+            ),
+        }
         sc = write_scenario(tmp_path / "sc.toml", 60.0)
         in_a, in_b = net.exec_prefix(net.a), net.exec_prefix(net.b)
         station = ["--duration", "0", "--session", session, "--quiet"]
         ps.start("router", [*WAVETELE, "router", "--zenoh-config", str(cfg["router"]), "--session", session], prefix=in_b)
         # clients give up when the router is not there yet
         wait_for(lambda: "listening on" in ps.log("router"), 60, "the router's TLS listener")
-        ps.start("slave", [*WAVETELE, "slave", str(sc), *station, "--zenoh-config", str(cfg["slave"]),
-                           "--summary-json", str(tmp_path / "slave.json")], prefix=in_b)  # fmt: skip
-        ps.start("netem", [*WAVETELE, "netem", "--scenario", str(sc), "--session", session, "--zenoh-config", str(cfg["netem"])],
-                 prefix=in_a)  # fmt: skip
-        ps.start("master", [*WAVETELE, "master", str(sc), *station, "--zenoh-config", str(cfg["master"]),
-                            "--summary-json", str(tmp_path / "master.json")], prefix=in_a)  # fmt: skip
+        ps.start(
+            "slave",
+            [
+                *WAVETELE,
+                "slave",
+                str(sc),
+                *station,
+                "--zenoh-config",
+                str(cfg["slave"]),
+                "--summary-json",
+                str(tmp_path / "slave.json"),
+            ],
+            prefix=in_b,
+        )
+        ps.start(
+            "netem",
+            [*WAVETELE, "netem", "--scenario", str(sc), "--session", session, "--zenoh-config", str(cfg["netem"])],
+            prefix=in_a,
+        )
+        ps.start(
+            "master",
+            [
+                *WAVETELE,
+                "master",
+                str(sc),
+                *station,
+                "--zenoh-config",
+                str(cfg["master"]),
+                "--summary-json",
+                str(tmp_path / "master.json"),
+            ],
+            prefix=in_a,
+        )
 
         attacker_env = [*in_a, "env", f"PYTHONPATH={Path(__file__).resolve().parents[1]}"]  # it imports faults.*
         results = {}
@@ -128,8 +188,23 @@ def test_strangers_cannot_connect_and_members_cannot_disturb(tmp_path):
             assert ps.wait(name, 60) == 0, ps.log(name)
             results[name] = json.loads(out.read_text())
         out = tmp_path / "inject.result.json"
-        ps.start("attack", [sys.executable, "-m", "security.attacker", "inject", str(cfg["observer"]), "--peer",
-                            str(certs / "netem.json5"), "--session", session, "--out", str(out)], prefix=attacker_env)  # fmt: skip
+        ps.start(
+            "attack",
+            [
+                sys.executable,
+                "-m",
+                "security.attacker",
+                "inject",
+                str(cfg["observer"]),
+                "--peer",
+                str(certs / "netem.json5"),
+                "--session",
+                session,
+                "--out",
+                str(out),
+            ],
+            prefix=attacker_env,
+        )
         assert ps.wait("attack", 150) == 0, ps.log("attack")
         attack = json.loads(out.read_text())
         for role in ("master", "slave", "netem", "router"):

@@ -79,8 +79,11 @@ def test_expand_gives_rows_sent_packets_truth_and_the_delivered_packets_as_recv(
         )
         truth_rows.append([row[f] for f in TRUTH_FIELDS])
     truth = pack_batch(0, 0, TRUTH_FIELDS, truth_rows)
-    msgs = [RawMessage("wavetele/s/state/master", 9_000, 9_000, 0, state), RawMessage("wavetele/s/netem/truth", 9_500, 9_500, 0, truth),
-            RawMessage("wavetele/s/meta/master", 100, 100, 0, b"meta")]  # fmt: skip
+    msgs = [
+        RawMessage("wavetele/s/state/master", 9_000, 9_000, 0, state),
+        RawMessage("wavetele/s/netem/truth", 9_500, 9_500, 0, truth),
+        RawMessage("wavetele/s/meta/master", 100, 100, 0, b"meta"),
+    ]
     kinds = {"wavetele/s/state/master": "state", "wavetele/s/netem/truth": "truth", "wavetele/s/meta/master": "meta"}
     out = expand(msgs, kinds)
     rows = [msgpack.unpackb(m.data) for m in out["wavetele/s/state/master"]]
@@ -97,14 +100,24 @@ def test_completeness_compares_what_producers_counted_with_the_file():
     ok = completeness(summaries, {"m2s/sent": 10, "state/master": 10, "netem/truth": 20})
     assert ok["complete"]
     short = completeness(summaries, {"m2s/sent": 10, "state/master": 7, "netem/truth": 20})
-    assert not short["complete"] and short["streams"]["state/master"] == {"producer": "master", "produced": 10, "recorded": 7,
-                                                                            "missing": 3}  # fmt: skip
+    assert not short["complete"] and short["streams"]["state/master"] == {
+        "producer": "master",
+        "produced": 10,
+        "recorded": 7,
+        "missing": 3,
+    }
     assert not completeness({}, {})["complete"]  # nobody counted anything: nothing can be confirmed
 
 
 def test_timing_states_each_loop_beside_the_probe():
-    loop = {"lateness_us_p50": 10.0, "lateness_us_p99": 300.0, "lateness_us_p999": 900.0, "late_share": 0.02, "missed_share": 0.0,
-            "body_us_p50": 20.0}  # fmt: skip
+    loop = {
+        "lateness_us_p50": 10.0,
+        "lateness_us_p99": 300.0,
+        "lateness_us_p999": 900.0,
+        "late_share": 0.02,
+        "missed_share": 0.0,
+        "body_us_p50": 20.0,
+    }
     probe = {**loop, "lateness_us_p99": 200.0, "late_share": 0.01}
     t = timing({"master": {"loop": loop}, "probe": {"loop": probe}})
     assert t["master"]["p99_vs_probe"] == pytest.approx(1.5) and t["master"]["late_share_vs_probe"] == pytest.approx(2.0)

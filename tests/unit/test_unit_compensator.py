@@ -222,9 +222,12 @@ def test_sign_convention_in_the_simulator_while_the_delay_grows(make_scenario, r
     out = {}
     for sigma in (-2.0, 0.0, 0.5):
         sc = make_scenario(
-            "wave-integral", delay=grow, duration_s=12.0, reference=reference,
+            "wave-integral",
+            delay=grow,
+            duration_s=12.0,
+            reference=reference,
             control={"sigma": sigma, "correction_limit": 2.0, "delta_limit": 1e3},
-        )  # fmt: skip
+        )
         s = simulate(sc).series
         out[sigma] = (float(np.mean(np.abs(s["slave.delta"]))), _aligned_rmse(s))
     assert out[-2.0][0] < out[0.0][0] < out[0.5][0]
@@ -235,10 +238,12 @@ def test_sign_convention_in_the_simulator_while_the_delay_grows(make_scenario, r
 def test_injected_correction_never_exceeds_limit_in_the_simulator(make_scenario, limit):
     grow = {"kind": "piecewise-linear", "points": [[0.0, 0.2], [8.0, 2.6]]}
     sc = make_scenario(
-        "wave-integral", delay=grow, duration_s=8.0,
+        "wave-integral",
+        delay=grow,
+        duration_s=8.0,
         control={"sigma": -20.0, "correction_limit": limit, "compensate": "both"},
         network={"forward": {"loss": {"kind": "bernoulli", "p": 0.2}}},
-    )  # fmt: skip
+    )
     s = simulate(sc).series
     for side in ("master", "slave"):
         assert np.max(np.abs(s[f"{side}.correction"])) <= limit

@@ -95,9 +95,14 @@ def test_wave_channel_energy_never_negative_under_constant_delay(make_scenario, 
     into it) stores energy and never gives out more than it was given."""
     extra = {"environment": environment} if environment else None
     sc = make_scenario(
-        "wave", delay=delays[0], backward_delay=delays[1], duration_s=8.0, dof=dof,
-        control={"b": b, "impedance_matching": matched}, extra=extra,
-    )  # fmt: skip
+        "wave",
+        delay=delays[0],
+        backward_delay=delays[1],
+        duration_s=8.0,
+        dof=dof,
+        control={"b": b, "impedance_matching": matched},
+        extra=extra,
+    )
     s = simulate(sc).series
     e = _channel_energy(s)
     scale = float(np.max(s["master.e_in"] + s["slave.e_in"]))

@@ -20,10 +20,13 @@ ROOT = Path(__file__).resolve().parents[2]
 def _noisy(make_scenario, mode: str, dof: int = 1):
     net = {
         "seed": 3,
-        "forward": {"jitter": {"kind": "normal", "jitter_s": 0.02, "correlation": 0.5}, "loss": {"kind": "bernoulli", "p": 0.1},
-                    "ordering": "free"},
+        "forward": {
+            "jitter": {"kind": "normal", "jitter_s": 0.02, "correlation": 0.5},
+            "loss": {"kind": "bernoulli", "p": 0.1},
+            "ordering": "free",
+        },
         "backward": {"loss": {"kind": "gilbert-elliott", "p": 0.02, "r": 0.3}, "duplicate": 0.05},
-    }  # fmt: skip
+    }
     delay = {"kind": "fluctuation", "low_s": 0.2, "high_s": 0.6, "period_s": 3.0}
     return make_scenario(mode, delay=delay, duration_s=5.0, dof=dof, network=net, control={"sigma": -2.0, "compensate": "both"})
 
@@ -85,8 +88,13 @@ def test_zero_delay_still_takes_one_tick(make_scenario):
 
 
 def test_wave_mode_with_delay_is_stable_and_tracks_eventually(make_scenario):
-    sc = make_scenario("wave", delay=1.0, duration_s=20.0, control={"impedance_matching": True},
-                       reference={"kind": "step", "at_s": 0.5, "after_m": 0.1})  # fmt: skip
+    sc = make_scenario(
+        "wave",
+        delay=1.0,
+        duration_s=20.0,
+        control={"impedance_matching": True},
+        reference={"kind": "step", "at_s": 0.5, "after_m": 0.1},
+    )
     s = simulate(sc).series
     assert np.all(np.isfinite(s["slave.x"]))
     assert abs(s["slave.x"][-1] - s["master.x"][-1]) < 0.01

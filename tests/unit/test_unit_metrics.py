@@ -22,15 +22,23 @@ def series(x_m, x_s=None, *, v=None, delay=None, tau_hat=None, conf=None, arrive
     zeros = np.zeros(n)
     age = np.where(np.arange(n) >= arrived_from, 0.0, 1e9)
     return {
-        "master.t": t, "master.x": x_m, "slave.x": x_s, "master.v": v, "slave.v": v,
+        "master.t": t,
+        "master.x": x_m,
+        "slave.x": x_s,
+        "master.v": v,
+        "slave.v": v,
         "net.fwd_delay": zeros if delay is None else np.asarray(delay, dtype=float),
-        "slave.age_s": age, "slave.rx_seq": np.where(np.arange(n) >= arrived_from, np.arange(n), -1).astype(float),
-        "master.e_in": zeros, "master.e_out": zeros, "slave.e_in": zeros, "slave.e_out": zeros,
+        "slave.age_s": age,
+        "slave.rx_seq": np.where(np.arange(n) >= arrived_from, np.arange(n), -1).astype(float),
+        "master.e_in": zeros,
+        "master.e_out": zeros,
+        "slave.e_in": zeros,
+        "slave.e_out": zeros,
         "slave.tau_hat": zeros if tau_hat is None else np.asarray(tau_hat, dtype=float),
         "slave.tau_conf": zeros if conf is None else np.asarray(conf, dtype=float),
         "slave.tau_locked": zeros if conf is None else (np.asarray(conf, dtype=float) > 0).astype(float),
         "slave.sigma": zeros,
-    }  # fmt: skip
+    }
 
 
 def metrics(s, **kw):

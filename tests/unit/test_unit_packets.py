@@ -28,8 +28,20 @@ SESSION = "sess-1"
 def packet(dof: int = 1, **kw) -> WavePacket:
     w = 0.25 if dof == 1 else np.linspace(-1, 1, dof)
     W = 1.5 if dof == 1 else np.linspace(0, 2, dof)
-    base = dict(session=SESSION, direction=M2S, incarnation=7, seq=42, tick=40, send_ns=123_456_789,
-                w=w, W=W, e_wave=0.5, e_in=1.25, e_out=0.75, flags=0)  # fmt: skip
+    base = dict(
+        session=SESSION,
+        direction=M2S,
+        incarnation=7,
+        seq=42,
+        tick=40,
+        send_ns=123_456_789,
+        w=w,
+        W=W,
+        e_wave=0.5,
+        e_in=1.25,
+        e_out=0.75,
+        flags=0,
+    )
     base.update(kw)
     return WavePacket(**base)
 
@@ -51,10 +63,14 @@ u64 = st.integers(0, 2**64 - 1)
 @FAST
 @given(
     dof=st.integers(1, 16),
-    inc=u64, seq=u64, tick=u64, send=u64, flags=u64,
+    inc=u64,
+    seq=u64,
+    tick=u64,
+    send=u64,
+    flags=u64,
     ws=st.lists(finite, min_size=32, max_size=32),
     energies=st.tuples(finite, finite, finite),
-)  # fmt: skip
+)
 def test_round_trip(dof, inc, seq, tick, send, flags, ws, energies):
     w = ws[0] if dof == 1 else np.array(ws[:dof])
     W = ws[16] if dof == 1 else np.array(ws[16 : 16 + dof])

@@ -150,8 +150,15 @@ def test_negative_trace_delay_refused(tmp_path):
 
 
 def _schedule(**kw) -> SigmaSchedule:
-    base = dict(levels_s=(0.0, 10.0), rising=(-1.0, -3.0), falling=(0.5, 1.5), steady=(-0.5, -0.5),
-                trend_threshold=0.05, sigma_min=-2.0, sigma_max=1.0)  # fmt: skip
+    base = dict(
+        levels_s=(0.0, 10.0),
+        rising=(-1.0, -3.0),
+        falling=(0.5, 1.5),
+        steady=(-0.5, -0.5),
+        trend_threshold=0.05,
+        sigma_min=-2.0,
+        sigma_max=1.0,
+    )
     base.update(kw)
     return SigmaSchedule(**base)
 
@@ -207,8 +214,11 @@ def test_non_finite_sigma_schedule_is_a_config_error(tmp_path):
     """BUG: ``json.loads`` accepts NaN/Infinity; a NaN in a row loads, σ becomes NaN, and NaN passes
     ``clip_norm`` (every comparison is false), so the slave's wave and then its state turn NaN."""
     p = tmp_path / "s.json"
-    p.write_text('{"levels_s": [0.0, 10.0], "rising": [NaN, -2.0], "falling": [-2.0, -2.0], "steady": [-2.0, -2.0],'
-                 ' "trend_threshold": 0.05, "sigma_min": -20.0, "sigma_max": 5.0}', encoding="utf-8")  # fmt: skip
+    p.write_text(
+        '{"levels_s": [0.0, 10.0], "rising": [NaN, -2.0], "falling": [-2.0, -2.0], "steady": [-2.0, -2.0],'
+        ' "trend_threshold": 0.05, "sigma_min": -20.0, "sigma_max": 5.0}',
+        encoding="utf-8",
+    )
     with pytest.raises(ConfigError):
         SigmaSchedule.load(str(p))
 

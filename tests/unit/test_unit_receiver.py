@@ -31,8 +31,16 @@ class _Recorder:
 
 def pkt(seq: int, *, tick: int | None = None, send_ns: int | None = None, w=None, W=None, inc: int = 1) -> WavePacket:
     tick = seq if tick is None else tick
-    return WavePacket("s", 0, inc, seq, tick, tick * DT_NS if send_ns is None else send_ns,
-                      float(seq) if w is None else w, 0.0 if W is None else W)  # fmt: skip
+    return WavePacket(
+        "s",
+        0,
+        inc,
+        seq,
+        tick,
+        tick * DT_NS if send_ns is None else send_ns,
+        float(seq) if w is None else w,
+        0.0 if W is None else W,
+    )
 
 
 def test_zero_order_hold_of_newest_and_late_packets_only_feed_the_estimator():

@@ -30,8 +30,14 @@ def _pct(v: np.ndarray, unit: float = 1.0) -> dict:
     if not v.size:
         return {"n": 0, "p50": None, "p95": None, "p99": None, "max": None, "mean": None}
     p50, p95, p99 = np.percentile(v, [50, 95, 99]) * unit
-    return {"n": int(v.size), "p50": float(p50), "p95": float(p95), "p99": float(p99), "max": float(v.max() * unit),
-            "mean": float(v.mean() * unit)}  # fmt: skip
+    return {
+        "n": int(v.size),
+        "p50": float(p50),
+        "p95": float(p95),
+        "p99": float(p99),
+        "max": float(v.max() * unit),
+        "mean": float(v.mean() * unit),
+    }
 
 
 def truth_stats(t: dict[str, np.ndarray]) -> dict:
@@ -93,8 +99,14 @@ def loop_stats(table: dict[str, np.ndarray]) -> tuple[dict, dict[str, np.ndarray
     return {name: _pct(v) for name, v in cols.items()}, cols
 
 
-def analyze(path: str | Path, out: str | Path, *, scenario: Scenario | None = None, estimators: tuple[str, ...] = ESTIMATORS,
-            progress: Progress | None = None) -> dict:  # fmt: skip
+def analyze(
+    path: str | Path,
+    out: str | Path,
+    *,
+    scenario: Scenario | None = None,
+    estimators: tuple[str, ...] = ESTIMATORS,
+    progress: Progress | None = None,
+) -> dict:
     """Write the outputs of one recording into ``out``; returns the metrics."""
     rec = Recording(path)
     out = Path(out)
@@ -122,14 +134,19 @@ def analyze(path: str | Path, out: str | Path, *, scenario: Scenario | None = No
     estimates = reidentify(rec, sc, estimators, progress=progress)
     reid, resampled = compare(estimates, series, t0, clock_shift_ns(tables["slave"]))
     extra = {
-        "source": {"file": str(rec.path), "session": rec.session, "duration_s": rec.duration_s, "messages": rec.message_count,
-                   "scenario": sc.run.name,
-                   "scenario_from": "argument" if scenario else ("recorded" if "scenario.toml" in rec.attachments else "defaults"),
-                   "channels": {c.key: c.count for c in rec.channels.values()}},
+        "source": {
+            "file": str(rec.path),
+            "session": rec.session,
+            "duration_s": rec.duration_s,
+            "messages": rec.message_count,
+            "scenario": sc.run.name,
+            "scenario_from": "argument" if scenario else ("recorded" if "scenario.toml" in rec.attachments else "defaults"),
+            "channels": {c.key: c.count for c in rec.channels.values()},
+        },
         "packets": packets,
         "loop": loop,
         "reidentification": reid,
-    }  # fmt: skip
+    }
     title = f"{sc.run.name} — {sc.control.mode} (recording {rec.path.name})"
     metrics = write_outputs(out, sc, series, extra, title=title)
     plots.save(loop_timing_figure(loop_cols, f"loop timing — {rec.path.name}"), out / "loop_timing.png")

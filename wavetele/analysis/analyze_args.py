@@ -28,8 +28,12 @@ ESTIMATORS = ("correlation", "gcc-phat", "timestamp")  # the ones re-identificat
 
 
 def register(sub) -> None:
-    p = sub.add_parser("analyze", help="metrics, packet statistics, loop timing and offline delay identification of a recording",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p = sub.add_parser(
+        "analyze",
+        help="metrics, packet statistics, loop timing and offline delay identification of a recording",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("file", type=Path, help="an MCAP recording")
     p.add_argument("--out", type=Path, help="output folder (default: out/analyze-<file stem>)")
     p.add_argument("--scenario", help="scenario TOML or shipped name to use instead of the recorded one")

@@ -36,8 +36,14 @@ def _spec(topic: str, first: bytes) -> ChannelSpec:
     return ChannelSpec(MessageEncoding.JSON, schema["title"], schema)
 
 
-def export_foxglove(src: str | Path, dst: str | Path, *, keys: list[str] | None = None, exclude: list[str] | None = None,
-                    progress: Progress | None = None) -> ExportResult:  # fmt: skip
+def export_foxglove(
+    src: str | Path,
+    dst: str | Path,
+    *,
+    keys: list[str] | None = None,
+    exclude: list[str] | None = None,
+    progress: Progress | None = None,
+) -> ExportResult:
     """Write ``dst``: every selected message of ``src`` as JSON with its schema (see the module docstring)."""
     rec = Recording(src)
     dst = Path(dst)

@@ -17,8 +17,9 @@ __all__ = ["register"]
 
 
 def register(sub) -> None:
-    p = sub.add_parser("export", help="convert a recording for other tools (Foxglove: JSON channels with schemas)",
-                       description=__doc__)  # fmt: skip
+    p = sub.add_parser(
+        "export", help="convert a recording for other tools (Foxglove: JSON channels with schemas)", description=__doc__
+    )
     p.add_argument("file", type=Path, help="an MCAP recording")
     p.add_argument("--foxglove", action="store_true", help="write JSON channels with jsonschema schemas (the only format so far)")
     p.add_argument("-o", "--out", type=Path, help="output MCAP file (default: <file>-foxglove.mcap)")

@@ -110,8 +110,14 @@ OBJECT_SCHEMA = {
     "type": "object",
 }
 
-KIND_SCHEMAS = {"wave": WAVE_SCHEMA, "truth": TRUTH_SCHEMA, "meta": META_SCHEMA, "alive": {**ALIVE_SCHEMA, "$schema": SCHEMA_DIALECT},
-                "netem-state": OBJECT_SCHEMA, "other": OBJECT_SCHEMA}  # fmt: skip
+KIND_SCHEMAS = {
+    "wave": WAVE_SCHEMA,
+    "truth": TRUTH_SCHEMA,
+    "meta": META_SCHEMA,
+    "alive": {**ALIVE_SCHEMA, "$schema": SCHEMA_DIALECT},
+    "netem-state": OBJECT_SCHEMA,
+    "other": OBJECT_SCHEMA,
+}
 
 
 def _grouped_fields(names: Iterable[str]) -> dict[str, int | None]:
@@ -174,10 +180,22 @@ def json_value(kind: str, value: object) -> object:
     """The JSON form of a decoded payload (see the module docstring)."""
     if isinstance(value, WavePacket):
         w, big_w = value.w, value.W
-        return _clean({"session": value.session, "direction": value.direction, "incarnation": value.incarnation,
-                       "seq": value.seq, "tick": value.tick, "send_ns": value.send_ns,
-                       "w": [w] if isinstance(w, float) else w.tolist(), "W": [big_w] if isinstance(big_w, float) else big_w.tolist(),
-                       "e_wave": value.e_wave, "e_in": value.e_in, "e_out": value.e_out, "flags": value.flags})  # fmt: skip
+        return _clean(
+            {
+                "session": value.session,
+                "direction": value.direction,
+                "incarnation": value.incarnation,
+                "seq": value.seq,
+                "tick": value.tick,
+                "send_ns": value.send_ns,
+                "w": [w] if isinstance(w, float) else w.tolist(),
+                "W": [big_w] if isinstance(big_w, float) else big_w.tolist(),
+                "e_wave": value.e_wave,
+                "e_in": value.e_in,
+                "e_out": value.e_out,
+                "flags": value.flags,
+            }
+        )
     if kind == "state" and isinstance(value, dict):
         out: dict = {}
         for name, width in _grouped_fields(value).items():

@@ -123,8 +123,10 @@ def format_info(d: dict) -> str:
         line = f"  {c['topic']:<{width}}  {c['count']:>8} msgs  {c['rate_hz']:>8.1f} Hz  {span:>8.2f} s  {c['encoding']}"
         s = c["seq"]
         if s is not None:
-            line += (f"  seq: {s['missing']} missing (longest gap {s['longest_gap']}), {s['duplicates']} duplicates, "
-                     f"{s['reordered']} reordered, {s['incarnations']} incarnation(s)")  # fmt: skip
+            line += (
+                f"  seq: {s['missing']} missing (longest gap {s['longest_gap']}), {s['duplicates']} duplicates, "
+                f"{s['reordered']} reordered, {s['incarnations']} incarnation(s)"
+            )
         if c["undecodable"]:
             line += f"  {c['undecodable']} undecodable"
         lines.append(line)

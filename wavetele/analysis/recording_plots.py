@@ -33,8 +33,12 @@ def loop_timing_figure(columns: dict[str, dict[str, np.ndarray]], title: str) ->
     return fig
 
 
-def delay_figure(series: dict[str, np.ndarray], reidentified: dict[str, np.ndarray], packets: dict[str, tuple[np.ndarray, np.ndarray]],
-                 title: str) -> plt.Figure:  # fmt: skip
+def delay_figure(
+    series: dict[str, np.ndarray],
+    reidentified: dict[str, np.ndarray],
+    packets: dict[str, tuple[np.ndarray, np.ndarray]],
+    title: str,
+) -> plt.Figure:
     """Per direction: each packet's applied delay, the held packet's true delay, and the identified delays."""
     t = series["master.t"]
     fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharex=True)

@@ -40,8 +40,9 @@ def _packets(rec: Recording, sc: Scenario) -> tuple[list, np.ndarray]:
     return packets, np.array(times, dtype=np.int64)
 
 
-def reidentify(rec: Recording, sc: Scenario, estimators: tuple[str, ...] = ESTIMATORS,
-               progress: Callable[[float], None] | None = None) -> dict[str, dict[str, np.ndarray]]:  # fmt: skip
+def reidentify(
+    rec: Recording, sc: Scenario, estimators: tuple[str, ...] = ESTIMATORS, progress: Callable[[float], None] | None = None
+) -> dict[str, dict[str, np.ndarray]]:
     """Per estimator: ``t_ns`` (slave clock), ``tau_s`` and ``locked`` at every slave tick."""
     slave = station_table(rec, "slave")
     ticks, t_ns = slave["tick"], slave["t_ns"]
@@ -84,12 +85,17 @@ def _score(t: np.ndarray, tau: np.ndarray, true: np.ndarray, use: np.ndarray) ->
         return {"rmse_s": None, "bias_s": None, "locked_at_s": None, "outlier_rate": None}
     a = int(np.argmax(use))
     err = tau[a:] - true[a:]
-    return {"rmse_s": float(np.sqrt(np.mean(err**2))), "bias_s": float(np.mean(err)), "locked_at_s": float(t[a]),
-            "outlier_rate": float(np.mean(np.abs(err) > 5 * SETTLE_TOLERANCE_S))}  # fmt: skip
+    return {
+        "rmse_s": float(np.sqrt(np.mean(err**2))),
+        "bias_s": float(np.mean(err)),
+        "locked_at_s": float(t[a]),
+        "outlier_rate": float(np.mean(np.abs(err) > 5 * SETTLE_TOLERANCE_S)),
+    }
 
 
-def compare(estimates: dict[str, dict[str, np.ndarray]], series: dict[str, np.ndarray], t0_ns: int,
-            slave_shift_ns: int = 0) -> tuple[dict[str, dict], dict[str, np.ndarray]]:  # fmt: skip
+def compare(
+    estimates: dict[str, dict[str, np.ndarray]], series: dict[str, np.ndarray], t0_ns: int, slave_shift_ns: int = 0
+) -> tuple[dict[str, dict], dict[str, np.ndarray]]:
     """RMSE, bias and lock time of each estimate, and of the slave's own (``online``), against the true forward delay.
 
     Errors count from the first lock once the slave holds a packet, as ``delay_id_rmse_s`` does.

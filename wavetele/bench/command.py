@@ -173,9 +173,18 @@ def _netem(args: argparse.Namespace) -> list[dict]:
     from wavetele.bench.netem import release_lateness
 
     r = release_lateness(seconds=min(args.seconds, 10.0))
-    return [{"direction": d, "released": r[d]["released"], "p50_us": r[d]["lateness_us"]["p50"], "p99_us": r[d]["lateness_us"]["p99"],
-             "max_us": r[d]["lateness_us"]["max"], "model_us_p50": r[d]["model_us_in_proxy"].get("p50"),
-             "model_admit_us_offline": r["model_admit_us_offline"]} for d in ("forward", "backward")]  # fmt: skip
+    return [
+        {
+            "direction": d,
+            "released": r[d]["released"],
+            "p50_us": r[d]["lateness_us"]["p50"],
+            "p99_us": r[d]["lateness_us"]["p99"],
+            "max_us": r[d]["lateness_us"]["max"],
+            "model_us_p50": r[d]["model_us_in_proxy"].get("p50"),
+            "model_admit_us_offline": r["model_admit_us_offline"],
+        }
+        for d in ("forward", "backward")
+    ]
 
 
 def _stack(args: argparse.Namespace) -> list[dict]:
@@ -207,8 +216,13 @@ _RUNNERS: dict[str, Callable[[argparse.Namespace], list[dict] | dict[str, list[d
     "recorder": _recorder,
     "replay": _replay,
 }
-_RELEASE = [("direction", "direction", "s"), ("n", "packets", "d"), ("p50_us", "p50", ".0f"), ("p99_us", "p99", ".0f"),
-            ("max_us", "max", ".0f")]  # fmt: skip
+_RELEASE = [
+    ("direction", "direction", "s"),
+    ("n", "packets", "d"),
+    ("p50_us", "p50", ".0f"),
+    ("p99_us", "p99", ".0f"),
+    ("max_us", "max", ".0f"),
+]
 _LAYOUT = {
     "netem-in-stack": (
         "netem release lateness (actual − due, µs) with master, slave and recorder running",

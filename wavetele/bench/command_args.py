@@ -28,6 +28,10 @@ def register(sub) -> None:
     p.add_argument("--skip", nargs="+", choices=SECTIONS, default=[], help="skip these sections")
     p.add_argument("--seconds", type=float, default=20.0, help="length of each real-time measurement (default 20)")
     p.add_argument("-o", "--out", type=Path, default=Path("out/bench.json"), help="JSON file to write")
-    p.add_argument("--old-tree", type=Path, metavar="DIR",
-                   help="stack: also run an older checkout (DIR with its own .venv) the same way, side by side")  # fmt: skip
+    p.add_argument(
+        "--old-tree",
+        type=Path,
+        metavar="DIR",
+        help="stack: also run an older checkout (DIR with its own .venv) the same way, side by side",
+    )
     p.set_defaults(func=LazyCommand("wavetele.bench.command:main"))

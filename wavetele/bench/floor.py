@@ -310,9 +310,25 @@ def floor(seconds: float, *, rate_hz: float = 1000.0, rt_priority: int = 10) -> 
                     zflags = zenoh_argv(session=session, listen=[endpoint])
                 else:
                     zflags = zenoh_argv(session=session, listen=[EPHEMERAL], connect=[endpoint])
-                argv = [sys.executable, "-m", "wavetele.bench.floor", role, "--seconds", f"{seconds}", "--rate-hz",
-                        f"{rate_hz}", "--ready", str(d / f"{role}.ready"), "--go", str(go), "--result",
-                        str(d / f"{role}.json"), "--rt-priority", str(rt_priority), *zflags]  # fmt: skip
+                argv = [
+                    sys.executable,
+                    "-m",
+                    "wavetele.bench.floor",
+                    role,
+                    "--seconds",
+                    f"{seconds}",
+                    "--rate-hz",
+                    f"{rate_hz}",
+                    "--ready",
+                    str(d / f"{role}.ready"),
+                    "--go",
+                    str(go),
+                    "--result",
+                    str(d / f"{role}.json"),
+                    "--rt-priority",
+                    str(rt_priority),
+                    *zflags,
+                ]
                 procs[role] = _spawn(argv, d / f"{role}.log")
                 if role == "relay":
                     _wait_ready(procs, d, ["relay"])
@@ -441,8 +457,14 @@ def _run_station(args: argparse.Namespace) -> int:
         size = len(encode(WavePacket(session, direction, incarnation, 1, 1, now_ns(), 0.1, 0.2, 0.3, 0.4, 0.5)))
         sub.undeclare()
         pub.undeclare()
-    result = {"role": args.role, "pid": os.getpid(), **counts, "payload_bytes": size, "loop": pacer.stats.summary(),
-              "scheduling": _scheduling(args.rt_priority, rt)}  # fmt: skip
+    result = {
+        "role": args.role,
+        "pid": os.getpid(),
+        **counts,
+        "payload_bytes": size,
+        "loop": pacer.stats.summary(),
+        "scheduling": _scheduling(args.rt_priority, rt),
+    }
     Path(args.result).write_text(json.dumps(result), encoding="utf-8")
     return 0
 
@@ -477,8 +499,9 @@ def _run_relay(args: argparse.Namespace) -> int:
             pub = declare_wave_publisher(zs, keys.recv(direction))
             subs.append(sub)
             pubs.append(pub)
-            threads.append(threading.Thread(target=forward, args=(direction, sub.handler, pub.put), name=f"relay-{direction}",
-                                            daemon=True))  # fmt: skip
+            threads.append(
+                threading.Thread(target=forward, args=(direction, sub.handler, pub.put), name=f"relay-{direction}", daemon=True)
+            )
         for t in threads:
             t.start()
         _write_atomic(args.ready, str(os.getpid()))
@@ -564,8 +587,18 @@ def stack(seconds: float, *, scenario: str = "paper-fig9", hogs: int = 0, tree: 
         metrics = json.loads(metrics_path.read_text(encoding="utf-8")) if metrics_path.exists() else {}
         log_tail = _tail(d / "run.log") if code != 0 else ""
     assert meter is not None
-    return _stack_result(meter, metrics, seconds=seconds, scenario=scenario, hogs=hogs, label=label, code=code,
-                         wall_s=t_end - t_begin, exact=exact, log_tail=log_tail)  # fmt: skip
+    return _stack_result(
+        meter,
+        metrics,
+        seconds=seconds,
+        scenario=scenario,
+        hogs=hogs,
+        label=label,
+        code=code,
+        wall_s=t_end - t_begin,
+        exact=exact,
+        log_tail=log_tail,
+    )
 
 
 def _exited(pid: int) -> bool:
@@ -598,8 +631,19 @@ def _ordered(d: Mapping[str, float]) -> dict[str, float]:
     return {k: d[k] for k in [*first, *sorted(set(d) - set(first))]}
 
 
-def _stack_result(meter: ProcessTree, metrics: dict, *, seconds: float, scenario: str, hogs: int, label: str, code: int,
-                  wall_s: float, exact: float | None, log_tail: str) -> dict:  # fmt: skip
+def _stack_result(
+    meter: ProcessTree,
+    metrics: dict,
+    *,
+    seconds: float,
+    scenario: str,
+    hogs: int,
+    label: str,
+    code: int,
+    wall_s: float,
+    exact: float | None,
+    log_tail: str,
+) -> dict:
     start_ns = _start_ns(meter)
     steady = meter.window(*_steady_window(start_ns, seconds)) if start_ns is not None else None
     cores, hog_cores = _without_hogs(steady["cores"]) if steady else (None, None)
@@ -659,8 +703,16 @@ def _row(name: str, res: dict, floor_total: float | None) -> dict:
         pk = res["packets"]
         lost = (pk["slave"]["sent"] - pk["master"]["received"]) + (pk["master"]["sent"] - pk["slave"]["received"])
         ticks = f"{pk['master']['sent']} {pk['slave']['sent']}"
-        return {"case": name, "total": total, "ratio": 1.0, "procs": _fmt_cores(res["cores"]), "missing": f"{lost} packets",
-                "p99": "—", "metrics": "—", "ticks": ticks}  # fmt: skip
+        return {
+            "case": name,
+            "total": total,
+            "ratio": 1.0,
+            "procs": _fmt_cores(res["cores"]),
+            "missing": f"{lost} packets",
+            "p99": "—",
+            "metrics": "—",
+            "ticks": ticks,
+        }
     cores = res.get("cores")
     total = cores["total"] if cores else None
     procs = _fmt_cores(cores)
@@ -671,8 +723,14 @@ def _row(name: str, res: dict, floor_total: float | None) -> dict:
     if res.get("recording_complete") is False:
         miss += " (incomplete)"
     timing = res.get("timing") or {}
-    p99 = " ".join(f"{r[0]} ×{timing[r]['p99_vs_probe']:.2f}" for r in ("master", "slave")
-                   if isinstance(timing.get(r), dict) and timing[r].get("p99_vs_probe") is not None) or "—"  # fmt: skip
+    p99 = (
+        " ".join(
+            f"{r[0]} ×{timing[r]['p99_vs_probe']:.2f}"
+            for r in ("master", "slave")
+            if isinstance(timing.get(r), dict) and timing[r].get("p99_vs_probe") is not None
+        )
+        or "—"
+    )
     mcpu = res.get("metrics_cpu") or {}
     st = res.get("stations") or {}
     ticks = " ".join(str(st[r].get("sent")) for r in ("master", "slave") if r in st) or "—"
@@ -688,9 +746,16 @@ def _row(name: str, res: dict, floor_total: float | None) -> dict:
     }
 
 
-_COLUMNS = (("case", "case"), ("total", "cores"), ("ratio", "× floor"), ("procs", "per process (cores)"),
-            ("missing", "records missing"), ("p99", "station p99 vs probe"), ("metrics", "metrics.json cpu"),
-            ("ticks", "packets sent m s"))  # fmt: skip
+_COLUMNS = (
+    ("case", "case"),
+    ("total", "cores"),
+    ("ratio", "× floor"),
+    ("procs", "per process (cores)"),
+    ("missing", "records missing"),
+    ("p99", "station p99 vs probe"),
+    ("metrics", "metrics.json cpu"),
+    ("ticks", "packets sent m s"),
+)
 
 
 def summary_rows(runs: Mapping[str, dict]) -> list[dict]:
@@ -728,12 +793,16 @@ def _table_main(args: argparse.Namespace) -> int:
     text = table(rows)
     pk = rows["floor"]["packets"]
     margin = min(MARGIN_S, args.seconds / 10)
-    print(f"cores over each run's steady window (tick 0 + {margin:g} s to its end − {margin:g} s; the floor ±{MARGIN_S:g} s), "
-          f"{args.seconds:g} s runs, {args.scenario}; hogged: {args.hogs} busy loops beside the stack, not counted")  # fmt: skip
+    print(
+        f"cores over each run's steady window (tick 0 + {margin:g} s to its end − {margin:g} s; the floor ±{MARGIN_S:g} s), "
+        f"{args.seconds:g} s runs, {args.scenario}; hogged: {args.hogs} busy loops beside the stack, not counted"
+    )
     print(text)
-    print(f"floor packets: master received {pk['master']['received']} of {pk['slave']['sent']}, slave {pk['slave']['received']} "
-          f"of {pk['master']['sent']}; relay forwarded {pk['relay']['m2s']} m2s, {pk['relay']['s2m']} s2m; "
-          f"{rows['floor']['payload_bytes']} B a packet")  # fmt: skip
+    print(
+        f"floor packets: master received {pk['master']['received']} of {pk['slave']['sent']}, slave {pk['slave']['received']} "
+        f"of {pk['master']['sent']}; relay forwarded {pk['relay']['m2s']} m2s, {pk['relay']['s2m']} s2m; "
+        f"{rows['floor']['payload_bytes']} B a packet"
+    )
     if args.json:
         doc = {
             "machine": {"python": sys.version.split()[0], "platform": platform.platform(), "cpus": os.cpu_count()},

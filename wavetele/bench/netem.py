@@ -56,8 +56,12 @@ def _publish(session_name: str, connect: str, rate_hz: float, seconds: float, si
     """The paced publisher (run as its own process, so its pacing does not share a GIL with the collector)."""
     keys = SessionKeys(session_name)
     with zenoh.open(_conf(["tcp/127.0.0.1:0"], [connect])) as session:
-        pubs = [session.declare_publisher(keys.sent(d), priority=zenoh.Priority.REAL_TIME,
-                                          congestion_control=zenoh.CongestionControl.DROP) for d in ("m2s", "s2m")]  # fmt: skip
+        pubs = [
+            session.declare_publisher(
+                keys.sent(d), priority=zenoh.Priority.REAL_TIME, congestion_control=zenoh.CongestionControl.DROP
+            )
+            for d in ("m2s", "s2m")
+        ]
         deadline = time.monotonic() + READY_TIMEOUT_S
         while not all(p.matching_status.matching for p in pubs) and time.monotonic() < deadline:
             time.sleep(0.01)
@@ -80,8 +84,16 @@ def _percentiles(values: list[float]) -> dict[str, float]:
     return {"p50": float(p50), "p99": float(p99), "p999": float(p999), "max": float(a.max())}
 
 
-def release_lateness(rate_hz: float = 1000.0, seconds: float = 10.0, *, delay_s: float = 0.05, link: dict | None = None,
-                     cpu_load: int = 0, size_bytes: int = 133, proxy_args: tuple[str, ...] = ()) -> dict[str, Any]:  # fmt: skip
+def release_lateness(
+    rate_hz: float = 1000.0,
+    seconds: float = 10.0,
+    *,
+    delay_s: float = 0.05,
+    link: dict | None = None,
+    cpu_load: int = 0,
+    size_bytes: int = 133,
+    proxy_args: tuple[str, ...] = (),
+) -> dict[str, Any]:
     """Run a proxy (both directions: ``link`` as a LinkConfig dict, default a constant ``delay_s``) at
     ``rate_hz`` per direction for ``seconds``, with ``cpu_load`` busy processes beside it.
 
@@ -104,8 +116,21 @@ def release_lateness(rate_hz: float = 1000.0, seconds: float = 10.0, *, delay_s:
         cfg_path = Path(tmp) / "network.toml"
         cfg_path.write_text(dumps(to_dict(net)), encoding="utf-8")
         log = open(Path(tmp) / "netem.log", "w+b")  # noqa: SIM115 — read back on failure
-        argv = [sys.executable, "-m", "wavetele.cli", "netem", "--config", str(cfg_path), "--session", name,
-                "--listen", proxy_ep, "--connect", own_ep, *proxy_args]  # fmt: skip
+        argv = [
+            sys.executable,
+            "-m",
+            "wavetele.cli",
+            "netem",
+            "--config",
+            str(cfg_path),
+            "--session",
+            name,
+            "--listen",
+            proxy_ep,
+            "--connect",
+            own_ep,
+            *proxy_args,
+        ]
         proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
         helpers: list[subprocess.Popen] = []
         try:
@@ -114,17 +139,32 @@ def release_lateness(rate_hz: float = 1000.0, seconds: float = 10.0, *, delay_s:
                     session.liveliness().declare_subscriber(keys.alive("netem"), lambda s: alive.set(), history=True),
                     session.declare_subscriber(keys.truth, lambda s: truth.append(msgpack.unpackb(s.payload.to_bytes()))),
                     session.declare_subscriber(keys.netem_state, lambda s: states.append(msgpack.unpackb(s.payload.to_bytes()))),
-                    *(session.declare_subscriber(keys.recv(d), lambda s, d=d: received.append((d, s.payload.to_bytes(), time.time_ns())))
-                      for d in ("m2s", "s2m")),
-                ]  # fmt: skip
+                    *(
+                        session.declare_subscriber(
+                            keys.recv(d), lambda s, d=d: received.append((d, s.payload.to_bytes(), time.time_ns()))
+                        )
+                        for d in ("m2s", "s2m")
+                    ),
+                ]
                 if not alive.wait(READY_TIMEOUT_S):
                     raise RuntimeError(f"netem did not come up: {_log_text(log)}")
                 cpu0, wall0 = _cpu_seconds(proc.pid), time.monotonic()
-                helpers += [subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True,
-                                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for _ in range(cpu_load)]  # fmt: skip
+                helpers += [
+                    subprocess.Popen(
+                        [sys.executable, "-c", "while True: pass"],
+                        start_new_session=True,
+                        stdout=subprocess.DEVNULL,
+                        stderr=subprocess.DEVNULL,
+                    )
+                    for _ in range(cpu_load)
+                ]
                 pub_args = json.dumps([name, proxy_ep, rate_hz, seconds, size_bytes])
-                pub = subprocess.Popen([sys.executable, "-m", "wavetele.bench.netem", pub_args], stdout=subprocess.PIPE,
-                                       stderr=subprocess.PIPE, start_new_session=True)  # fmt: skip
+                pub = subprocess.Popen(
+                    [sys.executable, "-m", "wavetele.bench.netem", pub_args],
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.PIPE,
+                    start_new_session=True,
+                )
                 helpers.append(pub)
                 out, err = pub.communicate(timeout=seconds + READY_TIMEOUT_S + 10)
                 if pub.returncode != 0:
@@ -153,8 +193,19 @@ def release_lateness(rate_hz: float = 1000.0, seconds: float = 10.0, *, delay_s:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
             log.close()
-    return _result(net, truth, received, states, pacing, rate_hz=rate_hz, seconds=seconds, cpu_load=cpu_load,
-                   proxy_args=proxy_args, exit_code=proc.returncode, proxy_cpu_share=cpu_share)  # fmt: skip
+    return _result(
+        net,
+        truth,
+        received,
+        states,
+        pacing,
+        rate_hz=rate_hz,
+        seconds=seconds,
+        cpu_load=cpu_load,
+        proxy_args=proxy_args,
+        exit_code=proc.returncode,
+        proxy_cpu_share=cpu_share,
+    )
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -172,8 +223,9 @@ def _log_text(log: Any) -> str:
     return log.read().decode("utf-8", "replace")[-2000:]
 
 
-def _result(net: NetworkConfig, truth: list[dict], received: list[tuple[str, bytes, int]], states: list[dict], pacing: dict,
-            **info: Any) -> dict[str, Any]:  # fmt: skip
+def _result(
+    net: NetworkConfig, truth: list[dict], received: list[tuple[str, bytes, int]], states: list[dict], pacing: dict, **info: Any
+) -> dict[str, Any]:
     due = {(r["key"].rsplit("/", 2)[-2], r["seq"]): r["due_ns"] for r in truth if r["fate"] == "delivered"}
     rx: dict[str, list[float]] = {"m2s": [], "s2m": []}
     for k, payload, t in received:

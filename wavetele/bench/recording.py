@@ -85,8 +85,18 @@ def query_status(zs: zenoh.Session, session: str, timeout_s: float = 1.0) -> dic
 @contextlib.contextmanager
 def recorder_process(out: Path, session: str, endpoint: str, *extra: str) -> Iterator[subprocess.Popen]:
     """``wavetele record`` listening on ``endpoint``, in its own process group; SIGINT on exit, SIGKILL if it hangs."""
-    argv = [sys.executable, "-m", "wavetele.cli", "record", "--out", str(out), "--overwrite", "--quiet",
-            *local_argv(session, listen=[endpoint]), *extra]  # fmt: skip
+    argv = [
+        sys.executable,
+        "-m",
+        "wavetele.cli",
+        "record",
+        "--out",
+        str(out),
+        "--overwrite",
+        "--quiet",
+        *local_argv(session, listen=[endpoint]),
+        *extra,
+    ]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     try:
         yield proc
@@ -157,8 +167,13 @@ def writer_cost(n: int = 100_000, repeats: int = 3) -> list[dict]:
         w.start(profile="", library="bench")
         return w
 
-    cases = {"queue: SampleRing put + get": ring, "queue: deque append + popleft": deque_, "stamp (msgpack)": stamps, "write: ChunkedWriter": writes(lambda out: ChunkedWriter(out, chunk_size=CHUNK)),
-             "write: mcap Writer": writes(mcaps)}  # fmt: skip
+    cases = {
+        "queue: SampleRing put + get": ring,
+        "queue: deque append + popleft": deque_,
+        "stamp (msgpack)": stamps,
+        "write: ChunkedWriter": writes(lambda out: ChunkedWriter(out, chunk_size=CHUNK)),
+        "write: mcap Writer": writes(mcaps),
+    }
     times: dict[str, list[float]] = {k: [] for k in cases}
     for _ in range(repeats):
         for name, fn in cases.items():
@@ -166,8 +181,10 @@ def writer_cost(n: int = 100_000, repeats: int = 3) -> list[dict]:
             fn()
             times[name].append((time.perf_counter() - t0) / n * 1e6)
     ours = statistics.median(times["write: ChunkedWriter"])
-    return [{"step": k, "us_per_msg": statistics.median(v), "over_chunked_writer": statistics.median(v) / ours}
-            for k, v in times.items()]  # fmt: skip
+    return [
+        {"step": k, "us_per_msg": statistics.median(v), "over_chunked_writer": statistics.median(v) / ours}
+        for k, v in times.items()
+    ]
 
 
 def _blast(zs: zenoh.Session, session: str, rate: float, seconds: float) -> int:
@@ -190,8 +207,12 @@ def _blast(zs: zenoh.Session, session: str, rate: float, seconds: float) -> int:
     return sent
 
 
-def recorder_throughput(rates: tuple[float, ...] = (2_000, 5_000, 10_000, 20_000, 40_000, 80_000, 160_000), *, seconds: float = 3.0,
-                        queue_mib: float = 1.5) -> dict:  # fmt: skip
+def recorder_throughput(
+    rates: tuple[float, ...] = (2_000, 5_000, 10_000, 20_000, 40_000, 80_000, 160_000),
+    *,
+    seconds: float = 3.0,
+    queue_mib: float = 1.5,
+) -> dict:
     """Offered rate → what the recorder received, wrote and dropped; ``limit_msgs_per_s`` is the highest complete rate.
 
     The queue is kept small (``queue_mib``, about 10 000 wave packets) so a writer slower than the offered rate
@@ -202,8 +223,10 @@ def recorder_throughput(rates: tuple[float, ...] = (2_000, 5_000, 10_000, 20_000
         for rate in rates:
             session = f"bench-{os.getpid()}-{int(rate)}"
             endpoint = free_endpoint()
-            with recorder_process(Path(tmp) / "bench.mcap", session, endpoint, "--queue-mib", str(queue_mib)) as proc, \
-                    open_session(local_zenoh_config(session, connect=[endpoint])) as zs:  # fmt: skip
+            with (
+                recorder_process(Path(tmp) / "bench.mcap", session, endpoint, "--queue-mib", str(queue_mib)) as proc,
+                open_session(local_zenoh_config(session, connect=[endpoint])) as zs,
+            ):
                 wait_ready(zs, session, proc)
                 t0, cpu0 = time.perf_counter(), _cpu_s(proc.pid)
                 sent = _blast(zs, session, rate, seconds)
@@ -217,11 +240,19 @@ def recorder_throughput(rates: tuple[float, ...] = (2_000, 5_000, 10_000, 20_000
                     time.sleep(0.2)
                 cpu = _cpu_s(proc.pid) - cpu0  # the settling's queries cost a few ms against seconds of intake
             wave = sum(n for k, n in (status or {}).get("per_key", {}).items() if kind_of(k) == "wave")
-            rows.append({"offered_msgs_per_s": rate, "published_msgs_per_s": offered, "published": sent,
-                         "received": (status or {}).get("received"), "written_wave": wave,
-                         "dropped_queue_full": (status or {}).get("dropped"), "queue_high_water": (status or {}).get("high_water"),
-                         "cpu_us_per_msg": cpu / sent * 1e6 if sent else None,
-                         "complete": bool(status) and status["dropped"] == 0 and wave == sent})  # fmt: skip
+            rows.append(
+                {
+                    "offered_msgs_per_s": rate,
+                    "published_msgs_per_s": offered,
+                    "published": sent,
+                    "received": (status or {}).get("received"),
+                    "written_wave": wave,
+                    "dropped_queue_full": (status or {}).get("dropped"),
+                    "queue_high_water": (status or {}).get("high_water"),
+                    "cpu_us_per_msg": cpu / sent * 1e6 if sent else None,
+                    "complete": bool(status) and status["dropped"] == 0 and wave == sent,
+                }
+            )
     complete = [r["offered_msgs_per_s"] for r in rows if r["complete"]]
     return {"queue_mib": queue_mib, "seconds": seconds, "rows": rows, "limit_msgs_per_s": max(complete) if complete else 0.0}
 
@@ -243,12 +274,22 @@ def replay_timing(seconds: float = 3.0, rate: float = 1.0) -> dict:
         write_mcap(src, synthetic_scenario(seconds), session="src")
         session = f"bench-replay-{os.getpid()}"
         endpoint = free_endpoint()
-        with recorder_process(Path(tmp) / "dst.mcap", session, endpoint) as proc, \
-                open_session(local_zenoh_config(session, connect=[endpoint])) as zs:  # fmt: skip
+        with (
+            recorder_process(Path(tmp) / "dst.mcap", session, endpoint) as proc,
+            open_session(local_zenoh_config(session, connect=[endpoint])) as zs,
+        ):
             wait_ready(zs, session, proc)
-            cfg = ReplayConfig(src, rate=rate, remap=(("wavetele/src/", f"wavetele/{session}/"),), wait_subscribers_s=10,
-                               quiet=True)  # fmt: skip
+            cfg = ReplayConfig(
+                src, rate=rate, remap=(("wavetele/src/", f"wavetele/{session}/"),), wait_subscribers_s=10, quiet=True
+            )
             report = run(cfg, local_zenoh_config(session, connect=[endpoint]))
-    return {"rate": rate, "messages": report.messages, "wall_s": report.wall_s, "achieved_msgs_per_s": report.achieved_rate,
-            "intended_msgs_per_s": report.intended_rate, "error_us_p50": report.error_us_p50,
-            "error_us_p99": report.error_us_p99, "error_us_max": report.error_us_max}  # fmt: skip
+    return {
+        "rate": rate,
+        "messages": report.messages,
+        "wall_s": report.wall_s,
+        "achieved_msgs_per_s": report.achieved_rate,
+        "intended_msgs_per_s": report.intended_rate,
+        "error_us_p50": report.error_us_p50,
+        "error_us_p99": report.error_us_p99,
+        "error_us_max": report.error_us_max,
+    }

@@ -29,17 +29,25 @@ __all__ = ["SoakConfig", "run_soak", "soak_scenario"]
 
 def soak_scenario(minutes: float, *, rate_hz: float, delay_ms: float, jitter_ms: float, loss: float, seed: int) -> dict:
     """A 1 kHz run of the default scheme over a jittery, lossy link (both directions), as a scenario table."""
-    link = {"delay": {"kind": "constant", "value_s": delay_ms / 1e3},
-            "jitter": {"kind": "uniform", "jitter_s": jitter_ms / 1e3}, "loss": {"kind": "bernoulli", "p": loss}}  # fmt: skip
+    link = {
+        "delay": {"kind": "constant", "value_s": delay_ms / 1e3},
+        "jitter": {"kind": "uniform", "jitter_s": jitter_ms / 1e3},
+        "loss": {"kind": "bernoulli", "p": loss},
+    }
     return {
-        "run": {"name": "soak", "description": "Soak: memory, file growth and packet accounting over a long run.",
-                "duration_s": minutes * 60.0, "rate_hz": rate_hz, "seed": seed},
+        "run": {
+            "name": "soak",
+            "description": "Soak: memory, file growth and packet accounting over a long run.",
+            "duration_s": minutes * 60.0,
+            "rate_hz": rate_hz,
+            "seed": seed,
+        },
         "control": {"mode": "wave-integral-id", "b": 10.0, "impedance_matching": True},
         "master": {"damping_ns_m": 0.5},
         "operator": {"kp_n_m": 50.0, "kd_ns_m": 2.0, "reference": {"kind": "sine", "amplitude_m": 0.05, "period_s": 4.0}},
         "identification": {"window_s": 1.0, "lag_max_s": 1.0},
         "network": {"seed": seed, "forward": link, "backward": link},
-    }  # fmt: skip
+    }
 
 
 def rss_kib(pid: int, field: str = "VmRSS") -> int | None:
@@ -97,8 +105,17 @@ class SoakConfig:
         self.sample_s = args.sample_s
         self.warmup_s = args.warmup_s if args.warmup_s is not None else min(60.0, 0.2 * args.minutes * 60)
         self.max_growth_mib = args.max_growth_mib
-        self.scenario = scenario_from_dict(soak_scenario(args.minutes, rate_hz=args.rate_hz, delay_ms=args.delay_ms,
-                                                         jitter_ms=args.jitter_ms, loss=args.loss, seed=args.seed), "soak")  # fmt: skip
+        self.scenario = scenario_from_dict(
+            soak_scenario(
+                args.minutes,
+                rate_hz=args.rate_hz,
+                delay_ms=args.delay_ms,
+                jitter_ms=args.jitter_ms,
+                loss=args.loss,
+                seed=args.seed,
+            ),
+            "soak",
+        )
         self.quiet = args.quiet
 
 
@@ -115,16 +132,30 @@ def _growth(samples: list[tuple[float, float]], warmup_s: float) -> dict:
     """
     after = [(t, kib) for t, kib in samples if t >= warmup_s]
     if len(after) < 6:
-        return {"samples": len(after), "start_mib": None, "end_mib": None, "growth_mib": None, "peak_mib": None,
-                "trend_mib_per_min": None, "window_s": None}  # fmt: skip
+        return {
+            "samples": len(after),
+            "start_mib": None,
+            "end_mib": None,
+            "growth_mib": None,
+            "peak_mib": None,
+            "trend_mib_per_min": None,
+            "window_s": None,
+        }
     t0, t1 = after[0][0], after[-1][0]
     window = min(_WINDOW_S, 0.25 * (t1 - t0))
     first = [kib / 1024 for t, kib in after if t <= t0 + window] or [after[0][1] / 1024]
     last = [kib / 1024 for t, kib in after if t >= t1 - window] or [after[-1][1] / 1024]
     start, end = statistics.median(first), statistics.median(last)
     trend = statistics.linear_regression([t for t, _ in after], [kib / 1024 for _, kib in after]).slope * 60.0
-    return {"samples": len(after), "start_mib": start, "end_mib": end, "growth_mib": end - start,
-            "peak_mib": max(kib / 1024 for _, kib in after), "trend_mib_per_min": trend, "window_s": window}  # fmt: skip
+    return {
+        "samples": len(after),
+        "start_mib": start,
+        "end_mib": end,
+        "growth_mib": end - start,
+        "peak_mib": max(kib / 1024 for _, kib in after),
+        "trend_mib_per_min": trend,
+        "window_s": window,
+    }
 
 
 def run_soak(cfg: SoakConfig) -> tuple[int, dict]:
@@ -176,8 +207,11 @@ def run_soak(cfg: SoakConfig) -> tuple[int, dict]:
                     if recorder is not None and (status := query_status(zs, session)) is not None:
                         parts.append(_recorder_parts(t, status, recorder))
                     if rss:
-                        say(f"soak: t={t:6.0f} s  " + "  ".join(f"{r} {v[-1][1] / 1024:.1f} MiB" for r, v in rss.items())
-                            + (f"  file {sizes[-1][1] / 2**20:.1f} MiB" if sizes else ""))  # fmt: skip
+                        say(
+                            f"soak: t={t:6.0f} s  "
+                            + "  ".join(f"{r} {v[-1][1] / 1024:.1f} MiB" for r, v in rss.items())
+                            + (f"  file {sizes[-1][1] / 2**20:.1f} MiB" if sizes else "")
+                        )
                     next_sample = now + cfg.sample_s
                 for k in kids:
                     if k.poll() is not None and k.exit_code != 0 and not any(f.startswith(k.role) for f in failed):
@@ -193,24 +227,34 @@ def _recorder_parts(t: float, status: dict, pid: int) -> dict:
     """One sample of where the recorder's memory is: anonymous and file-backed pages, its backlog, Python's blocks, the
     C heap's use and free space (bytes; file-backed pages grow as code runs for the first time, which no trim undoes)."""
     heap = status.get("memory", {}).get("c_heap") or {}
-    return {"t_s": round(t, 1), "rss_anon": (rss_kib(pid, "RssAnon") or 0) * 1024, "rss_file": (rss_kib(pid, "RssFile") or 0) * 1024,
-            "queued": status.get("queued"), "high_water": status.get("high_water"),
-            "python_blocks": status.get("memory", {}).get("python_blocks"), "heap_in_use": heap.get("in_use"),
-            "heap_free": heap.get("free"), "heap_mmapped": heap.get("mmapped")}  # fmt: skip
+    return {
+        "t_s": round(t, 1),
+        "rss_anon": (rss_kib(pid, "RssAnon") or 0) * 1024,
+        "rss_file": (rss_kib(pid, "RssFile") or 0) * 1024,
+        "queued": status.get("queued"),
+        "high_water": status.get("high_water"),
+        "python_blocks": status.get("memory", {}).get("python_blocks"),
+        "heap_in_use": heap.get("in_use"),
+        "heap_free": heap.get("free"),
+        "heap_mmapped": heap.get("mmapped"),
+    }
 
 
 def _parts_growth(parts: list[dict], warmup_s: float) -> dict:
     """Growth after the warm-up of each C-heap part (MiB) and of Python's block count, as ``_growth`` measures it."""
-    out = {name: _growth([(p["t_s"], p[name] / 1024) for p in parts if p.get(name) is not None], warmup_s)
-           for name in ("rss_anon", "rss_file", "heap_in_use", "heap_free", "heap_mmapped")}  # fmt: skip
+    out = {
+        name: _growth([(p["t_s"], p[name] / 1024) for p in parts if p.get(name) is not None], warmup_s)
+        for name in ("rss_anon", "rss_file", "heap_in_use", "heap_free", "heap_mmapped")
+    }
     blocks = _growth([(p["t_s"], p["python_blocks"] * 1024) for p in parts if p.get("python_blocks") is not None], warmup_s)
     out["python_blocks_growth"] = blocks["growth_mib"]  # blocks, not MiB: the same windows over a count
     out["queue_high_water"] = max((p["high_water"] or 0 for p in parts), default=None)
     return out
 
 
-def _report(cfg: SoakConfig, out: Path, rss: dict, sizes: list, parts: list[dict], failed: list[str], *,
-            stopped: str) -> tuple[int, dict]:  # fmt: skip
+def _report(
+    cfg: SoakConfig, out: Path, rss: dict, sizes: list, parts: list[dict], failed: list[str], *, stopped: str
+) -> tuple[int, dict]:
     with (out / "rss.csv").open("w", encoding="utf-8") as f:
         f.write("t_s,role,rss_kib\n")
         for role, samples in rss.items():
@@ -235,8 +279,11 @@ def _report(cfg: SoakConfig, out: Path, rss: dict, sizes: list, parts: list[dict
     }
     counts, meta = recorded_counts(out / "run.mcap")
     netem = netem_counts(out / "logs" / "netem.log")
-    summaries = {r: json.loads((out / f"{r}.summary.json").read_text()) for r in ("master", "slave")
-                 if (out / f"{r}.summary.json").exists()}  # fmt: skip
+    summaries = {
+        r: json.loads((out / f"{r}.summary.json").read_text())
+        for r in ("master", "slave")
+        if (out / f"{r}.summary.json").exists()
+    }
     checks = []
     for role, key, direction in (("master", "m2s", "forward"), ("slave", "s2m", "backward")):
         sent = summaries.get(role, {}).get("sent")
@@ -248,10 +295,21 @@ def _report(cfg: SoakConfig, out: Path, rss: dict, sizes: list, parts: list[dict
     accounting = [{"check": name, "left": a, "right": b, "ok": a is not None and a == b} for name, a, b in checks]
     problems += [f"{c['check']}: {c['left']} ≠ {c['right']}" for c in accounting if not c["ok"]]
     lost_in_netem = {d: {k: v for k, v in f.items() if k not in ("packets", "delivered") and v} for d, f in netem.items()}
-    result = {"minutes": cfg.minutes, "stopped_by": stopped or "end", "warmup_s": cfg.warmup_s, "memory": memory,
-              "max_growth_mib": cfg.max_growth_mib, "file": growth, "recorder_parts": _parts_growth(parts, cfg.warmup_s), "recorded": counts, "netem": netem,
-              "netem_dropped": lost_in_netem, "accounting": accounting, "loops": {r: s.get("loop") for r, s in summaries.items()},
-              "problems": problems}  # fmt: skip
+    result = {
+        "minutes": cfg.minutes,
+        "stopped_by": stopped or "end",
+        "warmup_s": cfg.warmup_s,
+        "memory": memory,
+        "max_growth_mib": cfg.max_growth_mib,
+        "file": growth,
+        "recorder_parts": _parts_growth(parts, cfg.warmup_s),
+        "recorded": counts,
+        "netem": netem,
+        "netem_dropped": lost_in_netem,
+        "accounting": accounting,
+        "loops": {r: s.get("loop") for r, s in summaries.items()},
+        "problems": problems,
+    }
     (out / "soak.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     if not cfg.quiet:
         print(format_report(result))
@@ -259,21 +317,27 @@ def _report(cfg: SoakConfig, out: Path, rss: dict, sizes: list, parts: list[dict
 
 
 def format_report(r: dict) -> str:
-    lines = [f"soak: {r['minutes']:g} min, warm-up {r['warmup_s']:.0f} s, stopped by {r['stopped_by']}",
-             f"{'process':<8}{'start MiB':>11}{'end MiB':>10}{'growth MiB':>12}{'peak MiB':>10}{'trend MiB/min':>15}"]  # fmt: skip
+    lines = [
+        f"soak: {r['minutes']:g} min, warm-up {r['warmup_s']:.0f} s, stopped by {r['stopped_by']}",
+        f"{'process':<8}{'start MiB':>11}{'end MiB':>10}{'growth MiB':>12}{'peak MiB':>10}{'trend MiB/min':>15}",
+    ]
     for role, g in r["memory"].items():
         if g["growth_mib"] is None:
             lines.append(f"{role:<8}{'(too few samples)':>43}")
         else:
-            lines.append(f"{role:<8}{g['start_mib']:>11.1f}{g['end_mib']:>10.1f}{g['growth_mib']:>+12.2f}{g['peak_mib']:>10.1f}"
-                         f"{g['trend_mib_per_min']:>+15.2f}")  # fmt: skip
+            lines.append(
+                f"{role:<8}{g['start_mib']:>11.1f}{g['end_mib']:>10.1f}{g['growth_mib']:>+12.2f}{g['peak_mib']:>10.1f}"
+                f"{g['trend_mib_per_min']:>+15.2f}"
+            )
     parts = r.get("recorder_parts") or {}
     heap = ("rss_anon", "rss_file", "heap_in_use", "heap_free", "heap_mmapped")
     if parts.get("python_blocks_growth") is not None and all(parts[k]["growth_mib"] is not None for k in heap):
-        lines.append("recorder after the warm-up: anonymous {:+.2f} MiB, file-backed {:+.2f}; C heap in use {:+.2f}, "
-                     "free {:+.2f}, mmapped {:+.2f}; ".format(
-            *(parts[k]["growth_mib"] for k in heap)) + f"Python blocks {parts['python_blocks_growth']:+.0f}; "
-            f"queue high water {parts['queue_high_water']}")  # fmt: skip
+        lines.append(
+            "recorder after the warm-up: anonymous {:+.2f} MiB, file-backed {:+.2f}; C heap in use {:+.2f}, "
+            "free {:+.2f}, mmapped {:+.2f}; ".format(*(parts[k]["growth_mib"] for k in heap))
+            + f"Python blocks {parts['python_blocks_growth']:+.0f}; "
+            f"queue high water {parts['queue_high_water']}"
+        )
     f = r["file"]
     lines.append(f"run.mcap: {f['final_mib']:.1f} MiB" + (f", {f['mib_per_min']:.2f} MiB/min" if f["mib_per_min"] else ""))
     lines.append(f"netem dropped (not the recorder's): {r['netem_dropped']}")

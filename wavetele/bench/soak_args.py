@@ -30,8 +30,12 @@ __all__ = ["register"]
 
 
 def register(sub) -> None:
-    p = sub.add_parser("soak", help="a long 1 kHz run with jitter and loss: memory, file growth, packet accounting",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p = sub.add_parser(
+        "soak",
+        help="a long 1 kHz run with jitter and loss: memory, file growth, packet accounting",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--minutes", type=float, default=10.0, help="length of the run (default 10)")
     p.add_argument("--out", type=Path, help="output folder (default: recordings/soak-<time>)")
     p.add_argument("--rate-hz", type=float, default=1000.0, help="loop rate (default 1000)")

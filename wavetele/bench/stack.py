@@ -27,8 +27,9 @@ __all__ = ["loop_lateness", "one_way_latency", "raw_zenoh_latency"]
 def _stack_run(seconds: float, *, record: bool, netem: bool, out: Path) -> dict:
     sc = load_scenario("short-delay")
     sc = replace(sc, run=replace(sc.run, duration_s=seconds))
-    cfg = RunConfig(sc, shipped_path("short-delay"), out, f"bench-{int(time.time() * 1e3) % 10**9}", netem=netem, record=record,
-                    status=False)  # fmt: skip
+    cfg = RunConfig(
+        sc, shipped_path("short-delay"), out, f"bench-{int(time.time() * 1e3) % 10**9}", netem=netem, record=record, status=False
+    )
     code, metrics = run(cfg)
     summaries = {role: json.loads((out / f"{role}.summary.json").read_text()) for role in ("master", "slave")}
     return {"exit_code": code, "metrics": metrics, **summaries}
@@ -44,14 +45,38 @@ def loop_lateness(seconds: float = 20.0) -> tuple[list[dict], list[dict]]:
             for direction, entry in res["metrics"].get("packets", {}).items() if record else ():
                 for part, key in (("whole run", "lateness_us"), ("while sending", "lateness_us_while_sending")):
                     late = entry.get("truth", {}).get(key, {})
-                    release.append({"direction": direction, "part": part, "n": late.get("n"), "p50_us": late.get("p50"),
-                                    "p99_us": late.get("p99"), "max_us": late.get("max")})  # fmt: skip
+                    release.append(
+                        {
+                            "direction": direction,
+                            "part": part,
+                            "n": late.get("n"),
+                            "p50_us": late.get("p50"),
+                            "p99_us": late.get("p99"),
+                            "max_us": late.get("max"),
+                        }
+                    )
             for role in ("master", "slave"):
                 loop = res[role]["loop"]
-                rows.append({"case": "netem + recorder" if record else "netem, no recorder", "role": role,
-                             "scheduling": res[role].get("scheduling", ""), **{k: loop[k] for k in (
-                                 "ticks", "lateness_us_p50", "lateness_us_p99", "lateness_us_max", "late_share", "missed_share",
-                                 "body_us_p50", "body_us_p99")}})  # fmt: skip
+                rows.append(
+                    {
+                        "case": "netem + recorder" if record else "netem, no recorder",
+                        "role": role,
+                        "scheduling": res[role].get("scheduling", ""),
+                        **{
+                            k: loop[k]
+                            for k in (
+                                "ticks",
+                                "lateness_us_p50",
+                                "lateness_us_p99",
+                                "lateness_us_max",
+                                "late_share",
+                                "missed_share",
+                                "body_us_p50",
+                                "body_us_p99",
+                            )
+                        },
+                    }
+                )
     return rows, release
 
 
@@ -72,8 +97,15 @@ def one_way_latency(seconds: float = 10.0) -> list[dict]:
         ("through the stack (station → Zenoh → station loop)", stack_us),
         ("raw Zenoh pub/sub, same payload", raw_us),
     ):
-        rows.append({"path": name, "n": int(v.size), "p50_us": float(np.percentile(v, 50)), "p99_us": float(np.percentile(v, 99)),
-                     "max_us": float(v.max())})  # fmt: skip
+        rows.append(
+            {
+                "path": name,
+                "n": int(v.size),
+                "p50_us": float(np.percentile(v, 50)),
+                "p99_us": float(np.percentile(v, 99)),
+                "max_us": float(v.max()),
+            }
+        )
     rows[0]["ratio_p50"] = rows[0]["p50_us"] / rows[1]["p50_us"]
     rows[0]["ratio_p99"] = rows[0]["p99_us"] / rows[1]["p99_us"]
     return rows

@@ -60,11 +60,15 @@ class SynthSample:
     payload: bytes
 
 
-def synthetic_scenario(duration_s: float = 3.0, *, delay_s: float = 0.05, step_to_s: float = 0.15, loss: float = 0.01,
-                       jitter_s: float = 0.002) -> Scenario:  # fmt: skip
+def synthetic_scenario(
+    duration_s: float = 3.0, *, delay_s: float = 0.05, step_to_s: float = 0.15, loss: float = 0.01, jitter_s: float = 0.002
+) -> Scenario:
     """A short scenario with a delay step, jitter and loss in both directions: every statistic has something to count."""
-    link = {"delay": {"kind": "step", "before_s": delay_s, "after_s": step_to_s, "at_s": duration_s / 2},
-            "jitter": {"kind": "uniform", "jitter_s": jitter_s}, "loss": {"kind": "bernoulli", "p": loss}}  # fmt: skip
+    link = {
+        "delay": {"kind": "step", "before_s": delay_s, "after_s": step_to_s, "at_s": duration_s / 2},
+        "jitter": {"kind": "uniform", "jitter_s": jitter_s},
+        "loss": {"kind": "bernoulli", "p": loss},
+    }
     return scenario_from_dict(
         {
             "run": {"name": "synthetic", "duration_s": duration_s},
@@ -101,9 +105,20 @@ class _Net:
                 late = release - due
                 self.order += 1
                 heapq.heappush(self.arrivals, (at + HOP_NS, self.order, p))
-            row = dict(key=self.sent_key, dir=self.direction, seq=p.seq, n=p.seq, copy=d.copy, size=len(data),
-                       arrival_ns=arrival_ns, planned_delay_s=d.planned_delay_s, due_ns=due, release_ns=release,
-                       lateness_ns=late, fate=d.fate)  # fmt: skip
+            row = dict(
+                key=self.sent_key,
+                dir=self.direction,
+                seq=p.seq,
+                n=p.seq,
+                copy=d.copy,
+                size=len(data),
+                arrival_ns=arrival_ns,
+                planned_delay_s=d.planned_delay_s,
+                due_ns=due,
+                release_ns=release,
+                lateness_ns=late,
+                fate=d.fate,
+            )
             heapq.heappush(truth, (at, [row[f] for f in TRUTH_FIELDS]))
 
     def arrived(self, now_ns: int) -> tuple[list[WavePacket], list[int]]:
@@ -125,8 +140,14 @@ def synthetic_samples(sc: Scenario, *, session: str, t0_ns: int, seed: int = 0) 
     fwd, bwd = _Net(sc, keys, "forward", t0_ns), _Net(sc, keys, "backward", t0_ns)
     toml_text = dumps(sc.to_dict())
     meta = {"session": session, "host": socket.gethostname(), "pid": os.getpid(), "version": __version__, "start_ns": t0_ns}
-    station_meta = {**meta, "rate_hz": sc.run.rate_hz, "mode": sc.control.mode, "scenario_name": sc.run.name,
-                    "scenario_toml": toml_text, "clock_offset_ns": 0}  # fmt: skip
+    station_meta = {
+        **meta,
+        "rate_hz": sc.run.rate_hz,
+        "mode": sc.control.mode,
+        "scenario_name": sc.run.name,
+        "scenario_toml": toml_text,
+        "clock_offset_ns": 0,
+    }
     netem_meta = {**meta, "role": "netem", "seed": sc.network.seed, "config_hash": sc.network.config_hash()}
     pending: list[SynthSample] = []  # heap of future samples
     every = max(1, round(sc.run.rate_hz))
@@ -192,8 +213,9 @@ class _Batcher:
         return SynthSample(t_ns, self.key, data)
 
 
-def write_mcap(path: Path, sc: Scenario, *, session: str = "synth", t0_ns: int = 1_700_000_000_000_000_000,
-               recorder_hop_ns: int = HOP_NS) -> dict[str, int]:  # fmt: skip
+def write_mcap(
+    path: Path, sc: Scenario, *, session: str = "synth", t0_ns: int = 1_700_000_000_000_000_000, recorder_hop_ns: int = HOP_NS
+) -> dict[str, int]:
     """The session written by the recorder's own writer, as received one hop after publication; returns messages per key."""
     rec = Recorder(RecordConfig(out=path, session=session), McapSink.create(path))
     for s in synthetic_samples(sc, session=session, t0_ns=t0_ns):

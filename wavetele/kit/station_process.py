@@ -88,8 +88,9 @@ class StationProcessConfig:
 
 def config_from_args(args: argparse.Namespace, role: Role) -> StationProcessConfig:
     path = scenario_path(args.scenario)
-    sc = scenario_from_args(path, mode=args.mode, duration_s=args.duration, overrides=args.set, rate_hz=args.rate_hz,
-                            zero_duration_ok=True)  # fmt: skip
+    sc = scenario_from_args(
+        path, mode=args.mode, duration_s=args.duration, overrides=args.set, rate_hz=args.rate_hz, zero_duration_ok=True
+    )
     duration = sc.run.duration_s if args.duration is None else args.duration  # 0: until stopped
     if args.telemetry_every < 1:
         raise ConfigError("--telemetry-every", str(args.telemetry_every), "must be ≥ 1")
@@ -162,8 +163,22 @@ STATUS_EVERY_S = 0.05
 class StationLoop:
     """One tick of a station process, and the state carried from one tick to the next."""
 
-    def __init__(self, cfg: StationProcessConfig, role: Role, station, inbox, peer: PeerWatch, sync: ClockSync, pubs: dict,
-                 outbox: BatchOutbox, *, t0_ns: int, period_ns: int, clock: SystemClock, say):  # fmt: skip
+    def __init__(
+        self,
+        cfg: StationProcessConfig,
+        role: Role,
+        station,
+        inbox,
+        peer: PeerWatch,
+        sync: ClockSync,
+        pubs: dict,
+        outbox: BatchOutbox,
+        *,
+        t0_ns: int,
+        period_ns: int,
+        clock: SystemClock,
+        say,
+    ):
         sc = cfg.scenario
         self.cfg, self.role, self.station, self.inbox, self.peer, self.sync = cfg, role, station, inbox, peer, sync
         self.wave_put, self.status_put, self.meta_put = pubs["wave"].put, pubs["status"].put, pubs["meta"].put
@@ -211,8 +226,17 @@ class StationLoop:
         outbox.sent(data)
         row = None
         if k % cfg.telemetry_every == 0:
-            row = (k, now, (now - self.t0_ns - k * self.period_ns) / 1e3, self.last_body_ns / 1e3, len(packets), int(alive),
-                   self.rejected + _gate_rejects(station.port.gate.counts), self.offset or 0, *station.telemetry())  # fmt: skip
+            row = (
+                k,
+                now,
+                (now - self.t0_ns - k * self.period_ns) / 1e3,
+                self.last_body_ns / 1e3,
+                len(packets),
+                int(alive),
+                self.rejected + _gate_rejects(station.port.gate.counts),
+                self.offset or 0,
+                *station.telemetry(),
+            )
             outbox.row(row)
             self.rows += 1
         if k % self.status_every == 0:
@@ -251,8 +275,9 @@ def run_station(cfg: StationProcessConfig, zconf: zenoh.Config) -> int:
         names = telemetry_names(expand_fields(station.fields, sc.run.dof))
         recorder = RecorderWatch(zs, keys)
         outbox = BatchOutbox(record_pub.put, names, with_sent=True, name=f"{name}-outbox", ready=recorder).start()
-        loop = StationLoop(cfg, role, station, sub.handler, peer, sync, pubs, outbox, t0_ns=t0, period_ns=period_ns, clock=clock,
-                           say=say)  # fmt: skip
+        loop = StationLoop(
+            cfg, role, station, sub.handler, peer, sync, pubs, outbox, t0_ns=t0, period_ns=period_ns, clock=clock, say=say
+        )
         loop.meta = meta = {
             "role": name,
             "session": cfg.session,

@@ -57,8 +57,11 @@ def _check_file(path: Path) -> None:
             raise RecordingError(path, f"not an MCAP file ({what})")
         f.seek(max(0, size - MAGIC_SIZE))
         if size < 2 * MAGIC_SIZE or f.read(MAGIC_SIZE) != MAGIC:
-            raise RecordingError(path, "truncated MCAP: no footer or summary (the recorder was killed or the disk filled "
-                                       f"before it finished); {recover_hint(path)}")  # fmt: skip
+            raise RecordingError(
+                path,
+                "truncated MCAP: no footer or summary (the recorder was killed or the disk filled "
+                f"before it finished); {recover_hint(path)}",
+            )
 
 
 @contextlib.contextmanager

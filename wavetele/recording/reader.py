@@ -39,8 +39,16 @@ from wavetele.recording.mcap_file import RecordingError, guard, open_indexed
 __all__ = ["ChannelInfo", "RawMessage", "Record", "Recording", "decode_value", "select_topics"]
 
 # WavePacket attribute → wire key, so ``array("m2s/sent", "send_ns")`` and ``array(…, "t")`` both work
-_WAVE_FIELDS = {"session": "sid", "direction": "dir", "incarnation": "inc", "send_ns": "t", "e_wave": "ew", "e_in": "ei",
-                "e_out": "eo", "flags": "f"}  # fmt: skip
+_WAVE_FIELDS = {
+    "session": "sid",
+    "direction": "dir",
+    "incarnation": "inc",
+    "send_ns": "t",
+    "e_wave": "ew",
+    "e_in": "ei",
+    "e_out": "eo",
+    "flags": "f",
+}
 _ENVELOPE = ("log_ns", "publish_ns", "sequence")
 
 
@@ -143,8 +151,9 @@ class Recording:
                 cid, next_id = next_id, next_id + 1
             else:
                 cid = old.id
-            channels[topic] = ChannelInfo(cid, topic, suffix_of(topic), kind_of(topic), old.encoding if old else "msgpack",
-                                          len(cache.get(topic, [])))  # fmt: skip
+            channels[topic] = ChannelInfo(
+                cid, topic, suffix_of(topic), kind_of(topic), old.encoding if old else "msgpack", len(cache.get(topic, []))
+            )
             cache.setdefault(topic, [])
         self.channels, self._cache = channels, cache
         times = [ms[0].log_ns for ms in cache.values() if ms] + [ms[-1].log_ns for ms in cache.values() if ms]
@@ -180,8 +189,14 @@ class Recording:
         b = None if end is None else self.start_ns + round(end * 1e9)
         return a, b
 
-    def raw(self, keys: str | Iterable[str] | None = None, *, start: float | None = None, end: float | None = None,
-            exclude: Iterable[str] = ()) -> Iterator[RawMessage]:  # fmt: skip
+    def raw(
+        self,
+        keys: str | Iterable[str] | None = None,
+        *,
+        start: float | None = None,
+        end: float | None = None,
+        exclude: Iterable[str] = (),
+    ) -> Iterator[RawMessage]:
         """Messages in log-time order, payload bytes as recorded; ``start``/``end`` in seconds from the first message."""
         topics = select_topics(self.channels, keys, exclude)
         if not topics:
@@ -193,8 +208,9 @@ class Recording:
             return
         yield from self.stored(topics, start=start, end=end)
 
-    def stored(self, keys: str | Iterable[str] | None = None, *, start: float | None = None,
-               end: float | None = None) -> Iterator[RawMessage]:  # fmt: skip
+    def stored(
+        self, keys: str | Iterable[str] | None = None, *, start: float | None = None, end: float | None = None
+    ) -> Iterator[RawMessage]:
         """The messages as the file stores them (batches as batches), in log-time order; keys match stored topics."""
         topics = select_topics(self.stored_topics, keys)
         a, b = self._window(start, end)
@@ -202,8 +218,14 @@ class Recording:
             for _, ch, m in guard(self.path, reader.iter_messages(topics=topics, starting_at=a, ending_before=b)):
                 yield RawMessage(ch.topic, m.log_time, m.publish_time, m.sequence, m.data)
 
-    def messages(self, keys: str | Iterable[str] | None = None, *, start: float | None = None, end: float | None = None,
-                 exclude: Iterable[str] = ()) -> Iterator[Record]:  # fmt: skip
+    def messages(
+        self,
+        keys: str | Iterable[str] | None = None,
+        *,
+        start: float | None = None,
+        end: float | None = None,
+        exclude: Iterable[str] = (),
+    ) -> Iterator[Record]:
         """Decoded messages in log-time order (see :class:`Record`)."""
         for m in self.raw(keys, start=start, end=end, exclude=exclude):
             ch = self.channels[m.topic]

@@ -86,8 +86,9 @@ def open_output(cfg: RecordConfig) -> McapSink:
         raise ConfigError("--out", str(path), f"cannot create its folder: {exc.strerror or exc}") from None
     free_mib = shutil.disk_usage(path.parent).free / 2**20
     if free_mib < cfg.min_free_mib:
-        raise ConfigError("--out", str(path), f"only {free_mib:.0f} MiB free on its disk, need {cfg.min_free_mib:.0f} "
-                                              "(--min-free-mib)")  # fmt: skip
+        raise ConfigError(
+            "--out", str(path), f"only {free_mib:.0f} MiB free on its disk, need {cfg.min_free_mib:.0f} (--min-free-mib)"
+        )
     try:
         f = path.open("wb")
     except OSError as exc:
@@ -170,10 +171,20 @@ class Recorder:
         self._enqueue(str(sample.key_expr), time.time_ns(), alive_payload(sample.kind == zenoh.SampleKind.PUT))
 
     def status(self) -> dict:
-        return {"out": str(self.cfg.out), "received": self.received, "written": sum(self.sink.counts.values()),
-                "dropped": self.dropped, "queued": len(self.queue), "queued_mib": self.queue.used / 2**20,
-                "high_water": self.high_water, "flushes": self.flushes, "error": self.error, "per_key": dict(self.sink.counts), "finals": sorted(self.finals),
-                "memory": {"python_blocks": sys.getallocatedblocks(), "c_heap": heap_stats()}}  # fmt: skip
+        return {
+            "out": str(self.cfg.out),
+            "received": self.received,
+            "written": sum(self.sink.counts.values()),
+            "dropped": self.dropped,
+            "queued": len(self.queue),
+            "queued_mib": self.queue.used / 2**20,
+            "high_water": self.high_water,
+            "flushes": self.flushes,
+            "error": self.error,
+            "per_key": dict(self.sink.counts),
+            "finals": sorted(self.finals),
+            "memory": {"python_blocks": sys.getallocatedblocks(), "c_heap": heap_stats()},
+        }
 
     def on_status(self, query: zenoh.Query) -> None:
         query.reply(query.key_expr, json.dumps(self.status()).encode())
@@ -262,12 +273,24 @@ class Recorder:
                     self.sink.metadata(name, _strings(d))
                 if d.get("clock_offset_ns") is not None:
                     offsets[name.rsplit("/", 1)[-1]] = d["clock_offset_ns"]
-            self.sink.metadata("recording", {
-                "session": self.cfg.session, "recorder_host": socket.gethostname(), "recorder_pid": str(os.getpid()),
-                "recorder_version": __version__, "started_ns": str(self.started_ns), "stopped_ns": str(time.time_ns()),
-                "stopped_by": stopped_by, "received": str(self.received), "dropped_queue_full": str(self.dropped),
-                "queue_mib": str(self.cfg.queue_mib), "queue_high_water": str(self.high_water),
-                "flushes": str(self.flushes), "clock_offsets_ns": json.dumps(offsets)})  # fmt: skip
+            self.sink.metadata(
+                "recording",
+                {
+                    "session": self.cfg.session,
+                    "recorder_host": socket.gethostname(),
+                    "recorder_pid": str(os.getpid()),
+                    "recorder_version": __version__,
+                    "started_ns": str(self.started_ns),
+                    "stopped_ns": str(time.time_ns()),
+                    "stopped_by": stopped_by,
+                    "received": str(self.received),
+                    "dropped_queue_full": str(self.dropped),
+                    "queue_mib": str(self.cfg.queue_mib),
+                    "queue_high_water": str(self.high_water),
+                    "flushes": str(self.flushes),
+                    "clock_offsets_ns": json.dumps(offsets),
+                },
+            )
             self.sink.finish()
         except OSError as exc:
             self.error = f"finishing {self.cfg.out} failed: {exc.strerror or exc}"
@@ -275,8 +298,10 @@ class Recorder:
     def summary_line(self) -> str:
         counts = self.sink.counts
         per = ", ".join(f"{suffix_of(t)} {n}" for t, n in sorted(counts.items()))
-        return (f"record: {self.cfg.out}: {sum(counts.values())} messages on {len(counts)} channels ({per or 'none'}); "
-                f"dropped {self.dropped} (queue full), queue high water {self.high_water} samples (ring {self.cfg.queue_mib:g} MiB)")  # fmt: skip
+        return (
+            f"record: {self.cfg.out}: {sum(counts.values())} messages on {len(counts)} channels ({per or 'none'}); "
+            f"dropped {self.dropped} (queue full), queue high water {self.high_water} samples (ring {self.cfg.queue_mib:g} MiB)"
+        )
 
 
 def _lasting(meta: dict) -> dict:
@@ -307,10 +332,19 @@ def run(cfg: RecordConfig, zconf: zenoh.Config) -> int:
             status = zs.declare_queryable(keys.record_status, rec.on_status)
             token = zs.liveliness().declare_token(keys.alive("record"))
             meta_pub = declare_data_publisher(zs, keys.meta("record"))
-            meta = {"role": "record", "session": cfg.session, "host": socket.gethostname(), "pid": os.getpid(),
-                    "version": __version__, "start_ns": rec.started_ns, "out": str(cfg.out)}  # fmt: skip
-            say(f"record: recording {', '.join((keys.all,) if cfg.all_keys else keys.recorded)} to {cfg.out}"
-                + (f" (SCHED_FIFO {cfg.rt_priority})" if cfg.rt_priority and not rt else ""))  # fmt: skip
+            meta = {
+                "role": "record",
+                "session": cfg.session,
+                "host": socket.gethostname(),
+                "pid": os.getpid(),
+                "version": __version__,
+                "start_ns": rec.started_ns,
+                "out": str(cfg.out),
+            }
+            say(
+                f"record: recording {', '.join((keys.all,) if cfg.all_keys else keys.recorded)} to {cfg.out}"
+                + (f" (SCHED_FIFO {cfg.rt_priority})" if cfg.rt_priority and not rt else "")
+            )
             end = math.inf if cfg.duration_s is None else time.monotonic() + cfg.duration_s
             while not stop.is_set() and rec.error is None and time.monotonic() < end:
                 meta_pub.put(msgpack.packb({**meta, "t_ns": time.time_ns()}))
@@ -321,8 +355,11 @@ def run(cfg: RecordConfig, zconf: zenoh.Config) -> int:
     finally:
         rec.finish(stopped_by)
     if rec.error is not None:
-        print(f"record: error: {rec.error}; the file holds everything up to the last flush — recover it with: "
-              f"wavetele recover {cfg.out} -o FIXED.mcap", file=sys.stderr)  # fmt: skip
+        print(
+            f"record: error: {rec.error}; the file holds everything up to the last flush — recover it with: "
+            f"wavetele recover {cfg.out} -o FIXED.mcap",
+            file=sys.stderr,
+        )
         return 1
     say(rec.summary_line())
     return 0
@@ -334,7 +371,17 @@ def main(args: argparse.Namespace) -> int:
     out = args.out or Path("recordings") / f"{args.session}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
     if args.duration is not None and args.duration <= 0:
         raise ConfigError("--duration", str(args.duration), "must be positive")
-    cfg = RecordConfig(out=out, session=args.session, queue_mib=args.queue_mib, flush_s=args.flush_s, chunk_kib=args.chunk_kib,
-                       min_free_mib=args.min_free_mib, overwrite=args.overwrite, duration_s=args.duration, quiet=args.quiet,
-                       all_keys=args.all_keys, rt_priority=args.rt_priority)  # fmt: skip
+    cfg = RecordConfig(
+        out=out,
+        session=args.session,
+        queue_mib=args.queue_mib,
+        flush_s=args.flush_s,
+        chunk_kib=args.chunk_kib,
+        min_free_mib=args.min_free_mib,
+        overwrite=args.overwrite,
+        duration_s=args.duration,
+        quiet=args.quiet,
+        all_keys=args.all_keys,
+        rt_priority=args.rt_priority,
+    )
     return run(cfg, zconf)

@@ -36,21 +36,38 @@ MIN_FREE_MIB = 64.0
 
 
 def register(sub) -> None:
-    p = sub.add_parser("record", help="record a session (its batches, meta and netem state) to an MCAP file", description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p = sub.add_parser(
+        "record",
+        help="record a session (its batches, meta and netem state) to an MCAP file",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--out", type=Path, help="MCAP file to write (default: recordings/<session>-<time>.mcap)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing file")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: at SIGINT/SIGTERM)")
-    p.add_argument("--queue-mib", type=float, default=QUEUE_MIB, metavar="MIB",
-                   help=f"ring of samples waiting for the writer; more are dropped and counted (default {QUEUE_MIB:g})")  # fmt: skip
+    p.add_argument(
+        "--queue-mib",
+        type=float,
+        default=QUEUE_MIB,
+        metavar="MIB",
+        help=f"ring of samples waiting for the writer; more are dropped and counted (default {QUEUE_MIB:g})",
+    )
     p.add_argument("--flush-s", type=float, default=FLUSH_S, metavar="S", help="flush period (what a kill loses)")
     p.add_argument("--chunk-kib", type=int, default=CHUNK_KIB, metavar="KIB", help="uncompressed chunk size")
     p.add_argument("--min-free-mib", type=float, default=MIN_FREE_MIB, metavar="MIB", help="free disk needed to start")
     p.add_argument("--quiet", action="store_true", help="no start and summary lines")
-    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
-                   help="run the recorder's threads SCHED_FIFO at priority N (needs root or CAP_SYS_NICE; default 0: off)")  # fmt: skip
-    p.add_argument("--all-keys", action="store_true",
-                   help="record every key of the session, the wave packets on */sent and */recv too (default: the batches, "
-                        "meta and netem's state, which already hold every packet once)")  # fmt: skip
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        metavar="N",
+        help="run the recorder's threads SCHED_FIFO at priority N (needs root or CAP_SYS_NICE; default 0: off)",
+    )
+    p.add_argument(
+        "--all-keys",
+        action="store_true",
+        help="record every key of the session, the wave packets on */sent and */recv too (default: the batches, "
+        "meta and netem's state, which already hold every packet once)",
+    )
     add_zenoh_args(p)
     p.set_defaults(func=LazyCommand("wavetele.recording.recorder:main"))

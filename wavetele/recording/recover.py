@@ -39,8 +39,10 @@ class RecoverResult:
             state = f"unfinished (no summary or footer), all {s.size_bytes} bytes readable"
         else:
             state = f"unfinished, read {s.good_bytes} of {s.size_bytes} bytes; the rest is a partial record ({s.stopped_by})"
-        return (f"recover: {src}: {state}; recovered {self.messages} messages on {len(self.per_topic)} channels "
-                f"({per or 'none'}), {self.metadata} metadata, {self.attachments} attachments → {dst}")  # fmt: skip
+        return (
+            f"recover: {src}: {state}; recovered {self.messages} messages on {len(self.per_topic)} channels "
+            f"({per or 'none'}), {self.metadata} metadata, {self.attachments} attachments → {dst}"
+        )
 
 
 def recover(src: str | Path, dst: str | Path, *, chunk_size: int = 1024 * 1024) -> RecoverResult:
@@ -86,9 +88,18 @@ def recover(src: str | Path, dst: str | Path, *, chunk_size: int = 1024 * 1024) 
         if not started:
             writer.start(library=f"wavetele/{__version__} recover")
         s = result.source
-        writer.add_metadata("recovery", {"source": str(src), "source_bytes": str(s.size_bytes), "good_bytes": str(s.good_bytes),
-                                         "source_finished": str(s.finished).lower(), "stopped_by": s.stopped_by,
-                                         "messages": str(result.messages), "recovered_ns": str(time.time_ns())})  # fmt: skip
+        writer.add_metadata(
+            "recovery",
+            {
+                "source": str(src),
+                "source_bytes": str(s.size_bytes),
+                "good_bytes": str(s.good_bytes),
+                "source_finished": str(s.finished).lower(),
+                "stopped_by": s.stopped_by,
+                "messages": str(result.messages),
+                "recovered_ns": str(time.time_ns()),
+            },
+        )
         writer.finish()
     return result
 

@@ -77,9 +77,11 @@ class ReplayReport:
     recorded: str  # per session replayed into: did its recorders confirm the end (wavetele.kit.record_barrier)
 
     def line(self) -> str:
-        return (f"replay: {self.messages} messages on {self.keys} keys in {self.wall_s:.2f} s ({self.loops} pass(es)): "
-                f"{self.achieved_rate:.0f} msg/s (schedule {self.intended_rate:.0f}); timing error p50 {self.error_us_p50:.1f} µs, "
-                f"p99 {self.error_us_p99:.1f} µs, max {self.error_us_max:.0f} µs; recorded: {self.recorded}")  # fmt: skip
+        return (
+            f"replay: {self.messages} messages on {self.keys} keys in {self.wall_s:.2f} s ({self.loops} pass(es)): "
+            f"{self.achieved_rate:.0f} msg/s (schedule {self.intended_rate:.0f}); timing error p50 {self.error_us_p50:.1f} µs, "
+            f"p99 {self.error_us_p99:.1f} µs, max {self.error_us_max:.0f} µs; recorded: {self.recorded}"
+        )
 
 
 def remap_key(key: str, rules: tuple[tuple[str, str], ...]) -> str:
@@ -174,8 +176,11 @@ def run(cfg: ReplayConfig, zconf: zenoh.Config) -> ReplayReport:
     sent = loops = 0
     tokens: dict[str, zenoh.LivelinessToken] = {}
     with GracefulStop("replay") as stop, open_session(zconf) as zs:
-        pubs = {k: (declare_wave_publisher if kind_of(k) == "wave" else declare_data_publisher)(zs, k)
-                for k in keys if kind_of(k) != "alive"}  # fmt: skip
+        pubs = {
+            k: (declare_wave_publisher if kind_of(k) == "wave" else declare_data_publisher)(zs, k)
+            for k in keys
+            if kind_of(k) != "alive"
+        }
         if cfg.wait_subscribers_s > 0:
             deadline = time.monotonic() + cfg.wait_subscribers_s
             while not all(p.matching_status for p in pubs.values()) and time.monotonic() < deadline and not stop.is_set():
@@ -212,11 +217,20 @@ def run(cfg: ReplayConfig, zconf: zenoh.Config) -> ReplayReport:
             entity.undeclare()
     err_us = np.array(errors or [0], dtype=float) / 1e3
     p50, p99 = np.percentile(err_us, [50, 99])
-    return ReplayReport(messages=sent, keys=len(keys), loops=loops, wall_s=wall, span_s=span,
-                        achieved_rate=sent / wall if wall > 0 else 0.0,
-                        intended_rate=(len(schedule) - 1) / (span / cfg.rate) if span > 0 else 0.0,
-                        error_us_p50=float(p50), error_us_p99=float(p99), error_us_max=float(err_us.max()),
-                        stopped_by=stop.signal_name or "end", recorded=recorded)  # fmt: skip
+    return ReplayReport(
+        messages=sent,
+        keys=len(keys),
+        loops=loops,
+        wall_s=wall,
+        span_s=span,
+        achieved_rate=sent / wall if wall > 0 else 0.0,
+        intended_rate=(len(schedule) - 1) / (span / cfg.rate) if span > 0 else 0.0,
+        error_us_p50=float(p50),
+        error_us_p99=float(p99),
+        error_us_max=float(err_us.max()),
+        stopped_by=stop.signal_name or "end",
+        recorded=recorded,
+    )
 
 
 def _wait_for_recorders(zs: zenoh.Session, keys: list[str]) -> str:
@@ -236,9 +250,21 @@ def _wait_for_recorders(zs: zenoh.Session, keys: list[str]) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
-    cfg = ReplayConfig(file=args.file, order=args.order, rate=args.rate, start_s=args.start, duration_s=args.duration,
-                       loop=args.loop, keys=tuple(args.keys), exclude=tuple(args.exclude), remap=parse_remap(args.remap),
-                       tokens=args.tokens, start_paused=args.start_paused, wait_subscribers_s=args.wait_subscribers, quiet=args.quiet)  # fmt: skip
+    cfg = ReplayConfig(
+        file=args.file,
+        order=args.order,
+        rate=args.rate,
+        start_s=args.start,
+        duration_s=args.duration,
+        loop=args.loop,
+        keys=tuple(args.keys),
+        exclude=tuple(args.exclude),
+        remap=parse_remap(args.remap),
+        tokens=args.tokens,
+        start_paused=args.start_paused,
+        wait_subscribers_s=args.wait_subscribers,
+        quiet=args.quiet,
+    )
     report = run(cfg, zenoh_config(args))
     print(report.line())
     if args.report:

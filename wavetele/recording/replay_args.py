@@ -32,8 +32,12 @@ __all__ = ["register"]
 
 
 def register(sub) -> None:
-    p = sub.add_parser("replay", help="publish a recording onto Zenoh again with its original timing", description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p = sub.add_parser(
+        "replay",
+        help="publish a recording onto Zenoh again with its original timing",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("file", type=Path, help="an MCAP recording")
     p.add_argument("--order", choices=("log", "publish"), default="log", help="pace by receive (log) or sender (publish) times")
     p.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1 = real time)")
@@ -45,8 +49,13 @@ def register(sub) -> None:
     p.add_argument("--remap", action="append", default=[], metavar="FROM=TO", help="key prefix remap (repeatable)")
     p.add_argument("--tokens", action="store_true", help="recreate the recorded liveliness tokens (alive/*) at their times")
     p.add_argument("--start-paused", action="store_true", help="wait for Enter or SIGUSR1 before the first sample")
-    p.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
-                   help="wait up to S seconds for a subscriber on every key before starting")  # fmt: skip
+    p.add_argument(
+        "--wait-subscribers",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="wait up to S seconds for a subscriber on every key before starting",
+    )
     p.add_argument("--report", type=Path, metavar="FILE", help="also write the closing report as JSON")
     p.add_argument("--quiet", action="store_true", help="only the closing report")
     add_zenoh_args(p)

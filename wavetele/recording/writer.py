@@ -94,8 +94,9 @@ class ChunkedWriter:
         return schema.id
 
     def register_channel(self, topic: str, message_encoding: str, schema_id: int) -> int:
-        channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding, metadata={},
-                          schema_id=schema_id)  # fmt: skip
+        channel = Channel(
+            id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding, metadata={}, schema_id=schema_id
+        )
         self._channels.append(channel)
         self._into_chunk(channel)
         return channel.id
@@ -119,9 +120,17 @@ class ChunkedWriter:
 
     def add_attachment(self, create_time: int, log_time: int, name: str, media_type: str, data: bytes) -> None:
         Attachment(create_time=create_time, log_time=log_time, name=name, media_type=media_type, data=data).write(self._out)
-        self._attachment_indexes.append(AttachmentIndex(offset=self._pos, length=self._out.count, log_time=log_time,
-                                                        create_time=create_time, data_size=len(data), name=name,
-                                                        media_type=media_type))  # fmt: skip
+        self._attachment_indexes.append(
+            AttachmentIndex(
+                offset=self._pos,
+                length=self._out.count,
+                log_time=log_time,
+                create_time=create_time,
+                data_size=len(data),
+                name=name,
+                media_type=media_type,
+            )
+        )
         self._write_out()
 
     def flush(self) -> None:
@@ -138,15 +147,25 @@ class ChunkedWriter:
         summary_start = self._pos
         out = RecordBuilder()
         offsets = []
-        stats = Statistics(message_count=sum(self._message_counts.values()), schema_count=len(self._schemas),
-                           channel_count=len(self._channels), attachment_count=len(self._attachment_indexes),
-                           metadata_count=len(self._metadata_indexes), chunk_count=self._chunk_count,
-                           message_start_time=(self._message_times or (0, 0))[0],
-                           message_end_time=(self._message_times or (0, 0))[1],
-                           channel_message_counts=self._message_counts)  # fmt: skip
-        groups = ((Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, self._channels), (Opcode.STATISTICS, [stats]),
-                  (Opcode.CHUNK_INDEX, [_Serialised(self._chunk_indexes)]), (Opcode.ATTACHMENT_INDEX, self._attachment_indexes),
-                  (Opcode.METADATA_INDEX, self._metadata_indexes))  # fmt: skip
+        stats = Statistics(
+            message_count=sum(self._message_counts.values()),
+            schema_count=len(self._schemas),
+            channel_count=len(self._channels),
+            attachment_count=len(self._attachment_indexes),
+            metadata_count=len(self._metadata_indexes),
+            chunk_count=self._chunk_count,
+            message_start_time=(self._message_times or (0, 0))[0],
+            message_end_time=(self._message_times or (0, 0))[1],
+            channel_message_counts=self._message_counts,
+        )
+        groups = (
+            (Opcode.SCHEMA, self._schemas),
+            (Opcode.CHANNEL, self._channels),
+            (Opcode.STATISTICS, [stats]),
+            (Opcode.CHUNK_INDEX, [_Serialised(self._chunk_indexes)]),
+            (Opcode.ATTACHMENT_INDEX, self._attachment_indexes),
+            (Opcode.METADATA_INDEX, self._metadata_indexes),
+        )
         for opcode, records in groups:
             start = out.count
             for record in records:
@@ -178,8 +197,9 @@ class ChunkedWriter:
         start = min(min(ix[0::2]) for ix in indexes.values())
         end = max(max(ix[0::2]) for ix in indexes.values())
         compressed = self._compressor.compress(data)
-        head = _CHUNK_HEAD.pack(Opcode.CHUNK, 8 * 3 + 4 + 4 + len(_COMPRESSION) + 8 + len(compressed), start, end,
-                                len(data), zlib.crc32(data))  # fmt: skip
+        head = _CHUNK_HEAD.pack(
+            Opcode.CHUNK, 8 * 3 + 4 + 4 + len(_COMPRESSION) + 8 + len(compressed), start, end, len(data), zlib.crc32(data)
+        )
         chunk_start = self._pos
         self._write(head + struct.pack("<I", len(_COMPRESSION)) + _COMPRESSION + struct.pack("<Q", len(compressed)))
         self._write(compressed)
@@ -194,10 +214,17 @@ class ChunkedWriter:
             self._write(_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 2 + 4 + len(entries), cid, len(entries)) + entries)
             self._message_counts[cid] = self._message_counts.get(cid, 0) + len(ix) // 2
         out = RecordBuilder()
-        ChunkIndex(message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start, chunk_length=chunk_length,
-                   message_index_offsets=index_offsets, message_index_length=self._pos - chunk_start - chunk_length,
-                   compression=_COMPRESSION.decode(), compressed_size=len(compressed),
-                   uncompressed_size=len(data)).write(out)  # fmt: skip
+        ChunkIndex(
+            message_start_time=start,
+            message_end_time=end,
+            chunk_start_offset=chunk_start,
+            chunk_length=chunk_length,
+            message_index_offsets=index_offsets,
+            message_index_length=self._pos - chunk_start - chunk_length,
+            compression=_COMPRESSION.decode(),
+            compressed_size=len(compressed),
+            uncompressed_size=len(data),
+        ).write(out)
         self._chunk_indexes += out.end()
         self._chunk_count += 1
         times = self._message_times

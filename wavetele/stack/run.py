@@ -116,12 +116,31 @@ def start_order(cfg: RunConfig, endpoint: str, start_ns: int) -> list[Child]:
         record = [*_cli(), "record", "--out", str(cfg.out / "run.mcap"), "--overwrite", *rt, *zflags]
         kids.append(Child("record", record, logs / "record.log"))
     if cfg.netem:
-        netem = [*_cli(), "netem", "--scenario", sc_path, "--epoch-ns", str(start_ns), "--rt-priority", str(cfg.rt_priority),
-                 "--summary-json", str(cfg.out / "netem.summary.json")]  # fmt: skip
+        netem = [
+            *_cli(),
+            "netem",
+            "--scenario",
+            sc_path,
+            "--epoch-ns",
+            str(start_ns),
+            "--rt-priority",
+            str(cfg.rt_priority),
+            "--summary-json",
+            str(cfg.out / "netem.summary.json"),
+        ]
         kids.append(Child("netem", [*netem, *zflags], logs / "netem.log"))
     if cfg.probe:
-        probe = [sys.executable, "-m", "wavetele.kit.probe", "--rate-hz", f"{cfg.scenario.run.rate_hz}", *dur, *timing,
-                 "--summary-json", str(cfg.out / "probe.summary.json")]  # fmt: skip
+        probe = [
+            sys.executable,
+            "-m",
+            "wavetele.kit.probe",
+            "--rate-hz",
+            f"{cfg.scenario.run.rate_hz}",
+            *dur,
+            *timing,
+            "--summary-json",
+            str(cfg.out / "probe.summary.json"),
+        ]
         kids.append(Child("probe", probe, logs / "probe.log"))
     for role in ("slave", "master"):
         argv = [*_cli(), role, sc_path, *dur, *timing, *direct, "--summary-json", str(cfg.out / f"{role}.summary.json"), *zflags]
@@ -246,8 +265,10 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
         try:
             metrics = _analyse(cfg, failed)
         except Exception as exc:  # the recording is the record of the run: keep it, say why there are no metrics
-            failed.append(f"analysis of {cfg.out / 'run.mcap'} failed ({type(exc).__name__}: {exc}); "
-                          f"the recording is intact, retry with: wavetele analyze {cfg.out / 'run.mcap'}")  # fmt: skip
+            failed.append(
+                f"analysis of {cfg.out / 'run.mcap'} failed ({type(exc).__name__}: {exc}); "
+                f"the recording is intact, retry with: wavetele analyze {cfg.out / 'run.mcap'}"
+            )
             print(f"run: {failed[-1]}", file=sys.stderr)
     if metrics:
         metrics["cpu"] = cpu
@@ -325,8 +346,11 @@ def _judge(cfg: RunConfig, metrics: dict, failed: list[str]) -> int:
         return 1
     if not rec["complete"]:
         short = ", ".join(f"{k} {v['recorded']} of {v['produced']}" for k, v in rec["streams"].items() if v["missing"])
-        print(f"run: WARNING: the recording is incomplete: {short or 'no producer counted anything'}; "
-              f"metrics.json says which (recording.streams); exit code {EXIT_INCOMPLETE}", file=sys.stderr)  # fmt: skip
+        print(
+            f"run: WARNING: the recording is incomplete: {short or 'no producer counted anything'}; "
+            f"metrics.json says which (recording.streams); exit code {EXIT_INCOMPLETE}",
+            file=sys.stderr,
+        )
         return EXIT_INCOMPLETE
     return 0
 
@@ -409,8 +433,15 @@ def main(args: argparse.Namespace) -> int:
             print(cpu_line(metrics["cpu"]))
         t = metrics.get("timing", {})
         if t.get("probe"):
-            print("timing: " + ", ".join(f"{r} p99 {v['lateness_us_p99']:.0f} µs (×{v.get('p99_vs_probe') or 0:.2f} probe)"
-                                          for r, v in t.items() if r in ("master", "slave")) + f", probe p99 {t['probe']['lateness_us_p99']:.0f} µs")  # fmt: skip
+            print(
+                "timing: "
+                + ", ".join(
+                    f"{r} p99 {v['lateness_us_p99']:.0f} µs (×{v.get('p99_vs_probe') or 0:.2f} probe)"
+                    for r, v in t.items()
+                    if r in ("master", "slave")
+                )
+                + f", probe p99 {t['probe']['lateness_us_p99']:.0f} µs"
+            )
         print(
             f"recording {'complete' if metrics.get('recording_complete') else 'INCOMPLETE'}; "
             f"wrote {out}/run.mcap, metrics.json, overview.png"

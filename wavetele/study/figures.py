@@ -132,8 +132,14 @@ def _scatter(res: StudyResult, out: Output, title: str) -> Figure:
                     continue
                 color = f"C{si % 10}"
                 face = color if m.get("stable") else "none"
-                ax.scatter(x * METRICS[o["x"]].scale, y * METRICS[o["y"]].scale, marker=markers[mi % len(markers)],
-                           facecolors=face, edgecolors=color, s=40)  # fmt: skip
+                ax.scatter(
+                    x * METRICS[o["x"]].scale,
+                    y * METRICS[o["y"]].scale,
+                    marker=markers[mi % len(markers)],
+                    facecolors=face,
+                    edgecolors=color,
+                    s=40,
+                )
     for si, s in enumerate(res.cases(out, series)):
         ax.scatter([], [], color=f"C{si % 10}", label=s.label)
     for mi, mc in enumerate(res.cases(out, marker) if marker else []):

@@ -75,19 +75,36 @@ def _crypto_ca(out: Path, name: str, days: int) -> None:
     subject = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name)])
     now = dt.datetime.now(dt.UTC)
     cert = (
-        x509.CertificateBuilder().subject_name(subject).issuer_name(subject).public_key(key.public_key())
-        .serial_number(x509.random_serial_number()).not_valid_before(now - dt.timedelta(minutes=5))
+        x509.CertificateBuilder()
+        .subject_name(subject)
+        .issuer_name(subject)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now - dt.timedelta(minutes=5))
         .not_valid_after(now + dt.timedelta(days=days))
         .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
-        .add_extension(x509.KeyUsage(digital_signature=True, key_cert_sign=True, crl_sign=True, content_commitment=False,
-                                     key_encipherment=False, data_encipherment=False, key_agreement=False,
-                                     encipher_only=False, decipher_only=False), critical=True)
+        .add_extension(
+            x509.KeyUsage(
+                digital_signature=True,
+                key_cert_sign=True,
+                crl_sign=True,
+                content_commitment=False,
+                key_encipherment=False,
+                data_encipherment=False,
+                key_agreement=False,
+                encipher_only=False,
+                decipher_only=False,
+            ),
+            critical=True,
+        )
         .add_extension(x509.SubjectKeyIdentifier.from_public_key(key.public_key()), critical=False)
         .sign(key, hashes.SHA256())
-    )  # fmt: skip
+    )
     (out / "ca.pem").write_bytes(cert.public_bytes(serialization.Encoding.PEM))
-    _write_private(out / "ca.key", key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                                                    serialization.NoEncryption()))  # fmt: skip
+    _write_private(
+        out / "ca.key",
+        key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()),
+    )
 
 
 def _crypto_cert(out: Path, ca_dir: Path, role: str, hosts: list[str], days: int) -> None:
@@ -103,18 +120,24 @@ def _crypto_cert(out: Path, ca_dir: Path, role: str, hosts: list[str], days: int
     san = [x509.DNSName(d) for d in dns] + [x509.IPAddress(ipaddress.ip_address(i)) for i in ips]
     now = dt.datetime.now(dt.UTC)
     cert = (
-        x509.CertificateBuilder().subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, role)]))
-        .issuer_name(ca_cert.subject).public_key(key.public_key()).serial_number(x509.random_serial_number())
-        .not_valid_before(now - dt.timedelta(minutes=5)).not_valid_after(now + dt.timedelta(days=days))
+        x509.CertificateBuilder()
+        .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, role)]))
+        .issuer_name(ca_cert.subject)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now - dt.timedelta(minutes=5))
+        .not_valid_after(now + dt.timedelta(days=days))
         .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
         .add_extension(x509.SubjectAlternativeName(san), critical=False)
         .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
         .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_cert.public_key()), critical=False)
         .sign(ca_key, hashes.SHA256())
-    )  # fmt: skip
+    )
     (out / f"{role}.pem").write_bytes(cert.public_bytes(serialization.Encoding.PEM))
-    _write_private(out / f"{role}.key", key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                                                         serialization.NoEncryption()))  # fmt: skip
+    _write_private(
+        out / f"{role}.key",
+        key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()),
+    )
 
 
 # --- openssl backend ---------------------------------------------------------------------------
@@ -130,8 +153,23 @@ def _ossl_ca(out: Path, name: str, days: int) -> None:
     key = out / "ca.key"
     _openssl("ecparam", "-name", "prime256v1", "-genkey", "-noout", "-out", str(key))
     os.chmod(key, 0o600)
-    _openssl("req", "-x509", "-new", "-key", str(key), "-out", str(out / "ca.pem"), "-days", str(days), "-subj", f"/CN={name}",
-             "-addext", "basicConstraints=critical,CA:TRUE,pathlen:0", "-addext", "keyUsage=critical,keyCertSign,cRLSign,digitalSignature")  # fmt: skip
+    _openssl(
+        "req",
+        "-x509",
+        "-new",
+        "-key",
+        str(key),
+        "-out",
+        str(out / "ca.pem"),
+        "-days",
+        str(days),
+        "-subj",
+        f"/CN={name}",
+        "-addext",
+        "basicConstraints=critical,CA:TRUE,pathlen:0",
+        "-addext",
+        "keyUsage=critical,keyCertSign,cRLSign,digitalSignature",
+    )
 
 
 def _ossl_cert(out: Path, ca_dir: Path, role: str, hosts: list[str], days: int) -> None:
@@ -143,11 +181,30 @@ def _ossl_cert(out: Path, ca_dir: Path, role: str, hosts: list[str], days: int) 
     with tempfile.TemporaryDirectory() as tmp:
         csr, ext = Path(tmp) / "req.csr", Path(tmp) / "ext.cnf"
         _openssl("req", "-new", "-key", str(key), "-out", str(csr), "-subj", f"/CN={role}")
-        ext.write_text(f"basicConstraints=critical,CA:FALSE\nsubjectAltName={san}\nextendedKeyUsage=serverAuth,clientAuth\n"
-                       "keyUsage=critical,digitalSignature\n")  # fmt: skip
-        _openssl("x509", "-req", "-in", str(csr), "-CA", str(ca_dir / "ca.pem"), "-CAkey", str(ca_dir / "ca.key"),
-                 "-CAcreateserial", "-CAserial", str(Path(tmp) / "ca.srl"), "-out", str(out / f"{role}.pem"),
-                 "-days", str(days), "-sha256", "-extfile", str(ext))  # fmt: skip
+        ext.write_text(
+            f"basicConstraints=critical,CA:FALSE\nsubjectAltName={san}\nextendedKeyUsage=serverAuth,clientAuth\n"
+            "keyUsage=critical,digitalSignature\n"
+        )
+        _openssl(
+            "x509",
+            "-req",
+            "-in",
+            str(csr),
+            "-CA",
+            str(ca_dir / "ca.pem"),
+            "-CAkey",
+            str(ca_dir / "ca.key"),
+            "-CAcreateserial",
+            "-CAserial",
+            str(Path(tmp) / "ca.srl"),
+            "-out",
+            str(out / f"{role}.pem"),
+            "-days",
+            str(days),
+            "-sha256",
+            "-extfile",
+            str(ext),
+        )
 
 
 # --- public API --------------------------------------------------------------------------------
@@ -167,16 +224,24 @@ def make_ca(out: Path, *, name: str = "wavetele-ca", days: int = 30, backend: st
     return out / "ca.pem"
 
 
-def make_cert(out: Path, role: str, *, ca_dir: Path | None = None, hosts: tuple[str, ...] = (), days: int = 30,
-              backend: str | None = None) -> Path:  # fmt: skip
+def make_cert(
+    out: Path, role: str, *, ca_dir: Path | None = None, hosts: tuple[str, ...] = (), days: int = 30, backend: str | None = None
+) -> Path:
     """``role``.pem/.key in ``out`` signed by the CA in ``ca_dir`` (default ``out``), CN = role; returns the .pem."""
     names = list(dict.fromkeys([role, "localhost", "127.0.0.1", *hosts]))
     (_crypto_cert if _backend(backend) == "cryptography" else _ossl_cert)(out, ca_dir or out, role, names, days)
     return out / f"{role}.pem"
 
 
-def make_material(out: Path, *, roles: tuple[str, ...] = ROLES, hosts: tuple[str, ...] = (), days: int = 30,
-                  backend: str | None = None, ca_name: str = "wavetele-ca") -> dict[str, Path]:  # fmt: skip
+def make_material(
+    out: Path,
+    *,
+    roles: tuple[str, ...] = ROLES,
+    hosts: tuple[str, ...] = (),
+    days: int = 30,
+    backend: str | None = None,
+    ca_name: str = "wavetele-ca",
+) -> dict[str, Path]:
     """CA plus one certificate per role; returns role → certificate path (and "ca")."""
     paths = {"ca": make_ca(out, name=ca_name, days=days, backend=backend)}
     for role in roles:
@@ -187,13 +252,19 @@ def make_material(out: Path, *, roles: tuple[str, ...] = ROLES, hosts: tuple[str
 def main(argv: list[str] | None = None) -> int:
     from wavetele.kit.security.profile import write_profile
 
-    p = argparse.ArgumentParser(prog="python -m wavetele.kit.security.certs", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p = argparse.ArgumentParser(
+        prog="python -m wavetele.kit.security.certs", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("outdir", type=Path, help="folder for the CA, the certificates and the configs (created)")
     p.add_argument("--session", default="default", help="the session the ACL grants (keys wavetele/<session>/…)")
     p.add_argument("--router", default="127.0.0.1:7448", metavar="HOST:PORT", help="where the router listens (TLS)")
-    p.add_argument("--host", action="append", default=[], metavar="NAME_OR_IP",
-                   help="another name or address the router is reached by (certificate subject names), repeatable")  # fmt: skip
+    p.add_argument(
+        "--host",
+        action="append",
+        default=[],
+        metavar="NAME_OR_IP",
+        help="another name or address the router is reached by (certificate subject names), repeatable",
+    )
     p.add_argument("--roles", nargs="+", default=list(ROLES), choices=ROLES, help="certificates to make (default: all)")
     p.add_argument("--days", type=int, default=30, help="validity (default 30)")
     p.add_argument("--backend", choices=("auto", "cryptography", "openssl"), default="auto")
@@ -205,8 +276,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"certs: error: {exc}", file=sys.stderr)
         return 2
     configs = write_profile(args.outdir, session=args.session, router=args.router, roles=tuple(args.roles))
-    print(f"certs: CA and {len(args.roles)} certificates ({_backend(args.backend)}) in {args.outdir}; configs: "
-          f"{', '.join(sorted(c.name for c in configs.values()))}")  # fmt: skip
+    print(
+        f"certs: CA and {len(args.roles)} certificates ({_backend(args.backend)}) in {args.outdir}; configs: "
+        f"{', '.join(sorted(c.name for c in configs.values()))}"
+    )
     return 0
 
 

@@ -37,8 +37,17 @@ PUTS = {
 QUERYABLES = {"master": ["clock/master"], "slave": ["clock/slave"], "netem": ["netem/control"], "record": ["record/status"]}
 MEMBERS = ("master", "slave", "netem", "record", "observer", "operator")
 TX_QUEUE = 16  # as wavetele.kit.zenoh_session (a config file replaces those defaults)
-_ALL_MESSAGES = ["put", "delete", "declare_subscriber", "query", "declare_queryable", "reply", "liveliness_token",
-                 "declare_liveliness_subscriber", "liveliness_query"]  # fmt: skip
+_ALL_MESSAGES = [
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "declare_queryable",
+    "reply",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+]
 
 
 def acl(session: str) -> dict:
@@ -46,31 +55,74 @@ def acl(session: str) -> dict:
     base = f"wavetele/{session}"
     rules = [
         {"id": "deliver", "permission": "allow", "flows": ["egress"], "messages": _ALL_MESSAGES, "key_exprs": [f"{base}/**"]},
-        {"id": "listen", "permission": "allow", "flows": ["ingress"],
-         "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"], "key_exprs": [f"{base}/**"]},
-        {"id": "ask", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
-         "key_exprs": [f"{base}/clock/*", f"{base}/record/status"]},
-        {"id": "control-netem", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
-         "key_exprs": [f"{base}/netem/control"]},
-    ]  # fmt: skip
+        {
+            "id": "listen",
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
+            "key_exprs": [f"{base}/**"],
+        },
+        {
+            "id": "ask",
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": ["query"],
+            "key_exprs": [f"{base}/clock/*", f"{base}/record/status"],
+        },
+        {
+            "id": "control-netem",
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": ["query"],
+            "key_exprs": [f"{base}/netem/control"],
+        },
+    ]
     subjects = [{"id": "members", "cert_common_names": list(MEMBERS)}, {"id": "operator", "cert_common_names": ["operator"]}]
-    policies = [{"rules": ["deliver", "listen", "ask"], "subjects": ["members"]},
-                {"rules": ["control-netem"], "subjects": ["operator"]}]  # fmt: skip
+    policies = [
+        {"rules": ["deliver", "listen", "ask"], "subjects": ["members"]},
+        {"rules": ["control-netem"], "subjects": ["operator"]},
+    ]
     for role, keys in PUTS.items():
-        rules.append({"id": f"{role}-put", "permission": "allow", "flows": ["ingress"], "messages": ["put", "delete"],
-                      "key_exprs": [f"{base}/{k}" for k in keys]})  # fmt: skip
-        rules.append({"id": f"{role}-alive", "permission": "allow", "flows": ["ingress"], "messages": ["liveliness_token"],
-                      "key_exprs": [f"{base}/alive/{role}"]})  # fmt: skip
-        rules.append({"id": f"{role}-serve", "permission": "allow", "flows": ["ingress"],
-                      "messages": ["declare_queryable", "reply"], "key_exprs": [f"{base}/{k}" for k in QUERYABLES[role]]})  # fmt: skip
+        rules.append(
+            {
+                "id": f"{role}-put",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["put", "delete"],
+                "key_exprs": [f"{base}/{k}" for k in keys],
+            }
+        )
+        rules.append(
+            {
+                "id": f"{role}-alive",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["liveliness_token"],
+                "key_exprs": [f"{base}/alive/{role}"],
+            }
+        )
+        rules.append(
+            {
+                "id": f"{role}-serve",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["declare_queryable", "reply"],
+                "key_exprs": [f"{base}/{k}" for k in QUERYABLES[role]],
+            }
+        )
         subjects.append({"id": role, "cert_common_names": [role]})
         policies.append({"rules": [f"{role}-put", f"{role}-alive", f"{role}-serve"], "subjects": [role]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
 
 
 def _tls(folder: Path, role: str, side: str) -> dict:
-    return {"root_ca_certificate": str(folder / "ca.pem"), f"{side}_certificate": str(folder / f"{role}.pem"),
-            f"{side}_private_key": str(folder / f"{role}.key"), "enable_mtls": True, "verify_name_on_connect": True}  # fmt: skip
+    return {
+        "root_ca_certificate": str(folder / "ca.pem"),
+        f"{side}_certificate": str(folder / f"{role}.pem"),
+        f"{side}_private_key": str(folder / f"{role}.key"),
+        "enable_mtls": True,
+        "verify_name_on_connect": True,
+    }
 
 
 def _queues() -> dict:
@@ -117,7 +169,9 @@ def write_profile(folder: Path, *, session: str, router: str, roles: tuple[str, 
         cmd = {"record": "record", "observer": "…", "operator": "netem --get-config"}.get(role, role)
         what = "router with access control" if role == "router" else f"{role}, client of the router"
         path = folder / f"{role}.json5"
-        path.write_text(_HEADER.format(what=what, cmd=cmd, name=path.name, session=session) + json.dumps(conf, indent=2) + "\n",
-                        encoding="utf-8")  # fmt: skip
+        path.write_text(
+            _HEADER.format(what=what, cmd=cmd, name=path.name, session=session) + json.dumps(conf, indent=2) + "\n",
+            encoding="utf-8",
+        )
         out[role] = path
     return out
