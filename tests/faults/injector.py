@@ -90,8 +90,13 @@ def inject(
     rate_hz: float = 1000.0,
     reasons: Iterable[str] = ALL_REASONS,
     seed: int = 0,
+    flush_key: str | None = None,
 ) -> Counter:
-    """Publish hostile packets on ``key`` for ``seconds`` at ``rate_hz``, cycling through ``reasons``; returns what was sent."""
+    """Publish hostile packets on ``key`` for ``seconds`` at ``rate_hz``, cycling through ``reasons``; returns what was sent.
+
+    ``flush_key``: a queryable of the receiver's process. Closing a session drops what still waits in its transmit
+    queue, and under load this session's threads (normal priority, beside real-time loops) fall hundreds of packets
+    behind; a query on the same link, queued behind them, comes back only once they have left."""
     rng = random.Random(seed)
     pub = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
     sent: Counter = Counter()
@@ -123,5 +128,8 @@ def inject(
             pub.put(data)
             sent[reason] += 1
     finally:
+        if flush_key is not None:
+            for _ in session.get(flush_key, payload=msgpack.packb(0), timeout=30.0):
+                pass
         pub.undeclare()
     return sent

@@ -44,7 +44,7 @@ def test_hostile_packets_at_1khz_are_counted_by_reason_and_change_nothing(tmp_pa
         cap = Capture(s.z, key, sid=s.keys.session, direction=M2S)
         try:
             s.at(ATTACK[0])
-            return inject(s.z, key, cap, seconds=ATTACK[1] - ATTACK[0], rate_hz=1000.0, seed=6)
+            return inject(s.z, key, cap, seconds=ATTACK[1] - ATTACK[0], rate_hz=1000.0, seed=6, flush_key=s.keys.clock("slave"))
         finally:
             cap.close()
 
