@@ -12,57 +12,23 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 
-# each package and the packages it may import (besides itself, and the ``wavetele`` root for ``__version__``)
+# each package and the packages it may import (besides itself, and the ``wavetele`` root for ``__version__``),
+# built layer on layer: common → process kit → recording and the processes → analysis → simulator → tools → CLI
+_KIT = {"wavetele.common", "wavetele.kit"}
+_PROCESSES = {"wavetele.master", "wavetele.slave", "wavetele.netem"}
+_ANALYSIS = _KIT | {"wavetele.recording", "wavetele.analysis"}
+_SIM = _ANALYSIS | _PROCESSES | {"wavetele.sim"}
 ALLOWED = {
     "wavetele.common": set(),
     "wavetele.kit": {"wavetele.common"},
-    "wavetele.recording": {"wavetele.kit", "wavetele.common"},
-    "wavetele.master": {"wavetele.kit", "wavetele.common"},
-    "wavetele.slave": {"wavetele.kit", "wavetele.common"},
-    "wavetele.netem": {"wavetele.kit", "wavetele.common"},
-    "wavetele.analysis": {"wavetele.recording", "wavetele.kit", "wavetele.common"},
-    "wavetele.sim": {
-        "wavetele.master",
-        "wavetele.slave",
-        "wavetele.netem",
-        "wavetele.analysis",
-        "wavetele.recording",
-        "wavetele.kit",
-        "wavetele.common",
-    },
-    "wavetele.stack": {
-        "wavetele.master",
-        "wavetele.slave",
-        "wavetele.netem",
-        "wavetele.sim",
-        "wavetele.analysis",
-        "wavetele.recording",
-        "wavetele.kit",
-        "wavetele.common",
-    },
-    "wavetele.study": {
-        "wavetele.sim",
-        "wavetele.analysis",
-        "wavetele.recording",
-        "wavetele.master",
-        "wavetele.slave",
-        "wavetele.netem",
-        "wavetele.kit",
-        "wavetele.common",
-    },
-    "wavetele.bench": {
-        "wavetele.stack",
-        "wavetele.study",
-        "wavetele.sim",
-        "wavetele.analysis",
-        "wavetele.recording",
-        "wavetele.master",
-        "wavetele.slave",
-        "wavetele.netem",
-        "wavetele.kit",
-        "wavetele.common",
-    },
-    "wavetele.cli": {"wavetele.kit", "wavetele.common"},  # it names the commands' modules as strings, imported when run
+    "wavetele.recording": _KIT,
+    **{p: _KIT for p in _PROCESSES},
+    "wavetele.analysis": _KIT | {"wavetele.recording"},
+    "wavetele.sim": _SIM,
+    "wavetele.stack": _SIM,
+    "wavetele.study": _SIM,
+    "wavetele.bench": _SIM | {"wavetele.stack", "wavetele.study"},
+    "wavetele.cli": _KIT,  # it names the commands' modules as strings, imported when one runs
     "wavetele.__main__": {"wavetele.cli"},
 }
 # the stations' step code is part of the pure core: no transport, no files, no clocks

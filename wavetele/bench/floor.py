@@ -41,6 +41,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from wavetele.kit.cpu import proc_stat, ticks_to_s
+
 __all__ = ["ProcessTree", "floor", "main", "process_name", "stack", "window_cores"]
 
 MARGIN_S = 0.5  # skipped at each end of a run's CPU window: start-up and shutdown are not the steady cost
@@ -54,8 +56,6 @@ STACK_SLACK_S = 120.0  # ``wavetele run`` gets its duration plus this (start-up,
 HOG = "while True: pass"
 ROLES = ("master", "slave", "relay")
 STATION_ORDER = ("master", "slave", "relay", "netem", "record", "probe", "run")
-
-_TICK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
 
 def _say(msg: str) -> None:
@@ -75,26 +75,17 @@ class _Stat:
 
 
 def _read_stat(pid: int) -> _Stat | None:
-    try:
-        with open(f"/proc/{pid}/stat", "rb") as f:
-            text = f.read()
-    except OSError:
+    stat = proc_stat(pid)
+    if stat is None:
         return None
-    close = text.rindex(b")")  # the command name may hold spaces and parentheses
-    fields = text[close + 2 :].split()
-    comm = text[text.index(b"(") + 1 : close].decode(errors="replace")
-    return _Stat(int(fields[1]), int(fields[19]), (int(fields[11]) + int(fields[12])) / _TICK, comm)
+    comm, fields = stat
+    return _Stat(int(fields[1]), int(fields[19]), ticks_to_s(int(fields[11]) + int(fields[12])), comm)
 
 
 def _tree_cpu_s(pid: int) -> float | None:
     """utime + stime + cutime + cstime: a process's own CPU and that of every descendant it (and they) reaped."""
-    try:
-        with open(f"/proc/{pid}/stat", "rb") as f:
-            text = f.read()
-    except OSError:
-        return None
-    fields = text[text.rindex(b")") + 2 :].split()
-    return sum(int(x) for x in fields[11:15]) / _TICK
+    stat = proc_stat(pid)
+    return None if stat is None else ticks_to_s(sum(int(x) for x in stat[1][11:15]))
 
 
 def _cmdline(pid: int) -> list[str]:
@@ -178,7 +169,7 @@ class ProcessTree:
             key = (pid, s.start)
             seen = self.seen.get(key)
             if seen is None:
-                seen = self.seen[key] = Seen(pid, s.comm, [], self._boot + s.start / _TICK, s.cpu_s, now, now)
+                seen = self.seen[key] = Seen(pid, s.comm, [], self._boot + ticks_to_s(s.start), s.cpu_s, now, now)
             argv = _cmdline(pid)  # read again each time: right after a fork a child still shows its parent's
             if argv:
                 seen.argv = argv

@@ -12,20 +12,30 @@ import resource
 import time
 from collections.abc import Mapping
 
-__all__ = ["CpuMeter", "cpu_seconds", "own_cpu_seconds"]
+__all__ = ["CpuMeter", "cpu_seconds", "own_cpu_seconds", "proc_stat", "ticks_to_s"]
 
 _TICK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
 
-def cpu_seconds(pid: int) -> float | None:
-    """User + system CPU seconds of process ``pid`` so far, None if it is gone (or not Linux)."""
+def proc_stat(pid: int) -> tuple[str, list[bytes]] | None:
+    """The command name and the fields after it of ``/proc/PID/stat`` (``fields[0]`` is the state), None if gone."""
     try:
         with open(f"/proc/{pid}/stat", "rb") as f:
             text = f.read()
     except OSError:
         return None
-    fields = text[text.rindex(b")") + 2 :].split()  # the command name may hold spaces and parentheses
-    return (int(fields[11]) + int(fields[12])) / _TICK
+    close = text.rindex(b")")  # the command name may hold spaces and parentheses
+    return text[text.index(b"(") + 1 : close].decode(errors="replace"), text[close + 2 :].split()
+
+
+def ticks_to_s(ticks: int) -> float:
+    return ticks / _TICK
+
+
+def cpu_seconds(pid: int) -> float | None:
+    """User + system CPU seconds of process ``pid`` so far, None if it is gone (or not Linux)."""
+    stat = proc_stat(pid)
+    return None if stat is None else ticks_to_s(int(stat[1][11]) + int(stat[1][12]))
 
 
 def own_cpu_seconds() -> float:
