@@ -23,6 +23,7 @@ from typing import Any
 import msgpack
 import zenoh
 from wavetele.common.config import ConfigError, load_toml
+from wavetele.common.histogram import Histogram
 from wavetele.common.keys import SessionKeys, suffix_of
 from wavetele.common.network import NetworkConfig
 from wavetele.common.scenario import load_scenario
@@ -129,6 +130,7 @@ class _Proxy:
         self.started_ns = self.now()
         self.errors = 0
         self.foreign_stamps = 0  # samples without our ingress timestamp: stamped when taken instead
+        self.wake_lateness = Histogram()  # start of each release batch after the earliest due time in it (ns)
         self._zid = str(session.zid())
         self._error_kinds: set[str] = set()
         self._control_lock = threading.Lock()
@@ -179,8 +181,13 @@ class _Proxy:
         self._truth_out.row(list(record.values()))  # in TRUTH_FIELDS order (netem.core._record)
 
     def _release(self, batch: list[Copy]) -> None:
-        """Hand every due copy to Zenoh; the books (truth, histograms) wait for ``_poll``."""
+        """Hand every due copy to Zenoh; the books (truth, histograms) wait for ``_poll``.
+
+        ``wake_lateness`` books how late the thread began each release, apart from how long a burst takes
+        to leave: when a delay falls faster than real time, a thousand copies can be due in the same ms."""
         now, outs, books = self.now, self._outs, self._books
+        if batch:
+            self.wake_lateness.add(now() - min(c.due_ns for c in batch))
         for c in batch:
             books.append((c, now()))
             outs[c.pair.target].put(c.payload)
@@ -281,6 +288,7 @@ class _Proxy:
             "foreign_stamps": self.foreign_stamps,
             "truth_records": self.truth_records,
             "truth_outbox": self._truth_out.stats(),
+            "wake_lateness_us": self.wake_lateness.summary(1e-3),
             "directions": self.netem.summary(),
         }
 

@@ -119,8 +119,11 @@ def test_timing_states_each_loop_beside_the_probe():
         "body_us_p50": 20.0,
     }
     probe = {**loop, "lateness_us_p99": 200.0, "late_share": 0.01}
-    t = timing({"master": {"loop": loop}, "probe": {"loop": probe}})
+    netem = {"directions": {"forward": {"lateness_us": {"p99": 30_000.0}}}, "wake_lateness_us": {"p99": 300.0}}
+    t = timing({"master": {"loop": loop}, "probe": {"loop": probe}, "netem": netem})
     assert t["master"]["p99_vs_probe"] == pytest.approx(1.5) and t["master"]["late_share_vs_probe"] == pytest.approx(2.0)
+    # netem is judged by when its thread began each release, not by how long a burst took to leave
+    assert t["netem"] == {"release_lateness_us_p99": 30_000.0, "wake_lateness_us_p99": 300.0, "p99_vs_probe": pytest.approx(1.5)}
 
 
 class _FakeClock(Clock):

@@ -318,10 +318,17 @@ def timing(summaries: dict[str, dict]) -> dict:
                 mine["p99_vs_probe"] = _ratio(loop["lateness_us_p99"], probe["lateness_us_p99"])
                 mine["late_share_vs_probe"] = _ratio(loop["late_share"], probe["late_share"])
             out[role] = mine
-    netem = summaries.get("netem", {}).get("directions")
-    if netem:
-        p99 = max(d["lateness_us"]["p99"] for d in netem.values())
-        out["netem"] = {"release_lateness_us_p99": p99, "p99_vs_probe": _ratio(p99, probe["lateness_us_p99"]) if probe else None}
+    netem = summaries.get("netem", {})
+    if netem.get("directions"):
+        # two measures: how late each copy left (a burst's last copies wait for the ones before them), and how late
+        # the release thread began each release (its timing, as the probe's is), judged against the probe
+        p99 = max(d["lateness_us"]["p99"] for d in netem["directions"].values())
+        wake = (netem.get("wake_lateness_us") or {}).get("p99")
+        out["netem"] = {
+            "release_lateness_us_p99": p99,
+            "wake_lateness_us_p99": wake,
+            "p99_vs_probe": _ratio(wake, probe["lateness_us_p99"]) if probe and wake is not None else None,
+        }
     return out
 
 
@@ -353,6 +360,15 @@ def _judge(cfg: RunConfig, metrics: dict, failed: list[str]) -> int:
         )
         return EXIT_INCOMPLETE
     return 0
+
+
+def _netem_timing(netem: dict | None) -> str:
+    if not netem or netem.get("wake_lateness_us_p99") is None:
+        return ""
+    return (
+        f"; netem release p99 {netem['wake_lateness_us_p99']:.0f} µs (×{netem['p99_vs_probe'] or 0:.2f} probe), "
+        f"per copy {netem['release_lateness_us_p99'] / 1e3:.1f} ms (bursts)"
+    )
 
 
 def cpu_line(cpu: dict[str, float]) -> str:
@@ -441,6 +457,7 @@ def main(args: argparse.Namespace) -> int:
                     if r in ("master", "slave")
                 )
                 + f", probe p99 {t['probe']['lateness_us_p99']:.0f} µs"
+                + _netem_timing(t.get("netem"))
             )
         print(
             f"recording {'complete' if metrics.get('recording_complete') else 'INCOMPLETE'}; "
