@@ -33,12 +33,8 @@ class PortEnergy:
             self.e_in += power_in * dt
         else:
             self.e_out -= power_in * dt
-        if isinstance(w_out, float):
-            self.e_wave_sent += 0.5 * w_out * w_out * dt
-            self.e_wave_received += 0.5 * w_in * w_in * dt
-        else:
-            self.e_wave_sent += 0.5 * dot(w_out, w_out) * dt
-            self.e_wave_received += 0.5 * dot(w_in, w_in) * dt
+        self.e_wave_sent += 0.5 * dot(w_out, w_out) * dt
+        self.e_wave_received += 0.5 * dot(w_in, w_in) * dt
 
     @property
     def net(self) -> float:

@@ -64,10 +64,7 @@ class ReceivePort:
             self._map_ticks()
         delay = (rx_ns - (p.send_ns - self.clock_offset_ns)) * 1e-9
         if self.estimator is not None:
-            w = p.w
-            self.estimator.on_packet(
-                p.tick + self.tick_offset, w if isinstance(w, float) else float(w.sum()), delay
-            )  # project(w)
+            self.estimator.on_packet(p.tick + self.tick_offset, project(p.w), delay)
         self.last_accept_j = self._j
         if verdict == "newest":
             self.held = p
@@ -79,8 +76,7 @@ class ReceivePort:
     def end_tick(self, j: int) -> None:
         """Close receiver tick ``j``: the held value is what the loop used."""
         if self.estimator is not None:
-            w = self.w
-            self.estimator.on_tick(j, w if isinstance(w, float) else float(w.sum()))  # = project(w), inlined
+            self.estimator.on_tick(j, project(self.w))
         self._j = j + 1
         self.new_sender = False
 

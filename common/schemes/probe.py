@@ -23,7 +23,7 @@ import random
 
 from wavetele.common.config import ConfigError
 from wavetele.common.control import MasterCoupler
-from wavetele.common.receiver import ReceivePort
+from wavetele.common.receiver import ReceivePort, project
 from wavetele.common.scenario import Scenario
 from wavetele.common.schemes import SCHEMES, MasterFactory, energy_monitor, lcs, pd_delay, register, tdpa  # noqa: F401  (wrapped below)
 from wavetele.common.waves import Impedance, Vec
@@ -72,8 +72,7 @@ class ProbedMaster(MasterCoupler):
     def step(self, x_m: Vec, v_m: Vec, rx: ReceivePort, sigma: float) -> tuple[Vec, Vec]:
         f, u = self.inner.step(x_m, v_m, rx, sigma)
         d = self.dither.next()
-        s = u if isinstance(u, float) else float(u.sum())
-        self.power_in = self.inner.power_in + d * s + 0.5 * self.dof * d * d
+        self.power_in = self.inner.power_in + d * project(u) + 0.5 * self.dof * d * d
         return f, u + d
 
 
