@@ -10,7 +10,10 @@ this tick and returns the packet to send; ``telemetry`` gives the state as a fla
 
 from __future__ import annotations
 
+import functools
 import types
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
 
 import numpy as np
 from wavetele.common.control import MasterCoupler, SlaveCoupler
@@ -22,9 +25,9 @@ from wavetele.common.receiver import ReceivePort
 from wavetele.common.scenario import Scenario
 from wavetele.common.sigma import SigmaSchedule, TrendFilter
 from wavetele.common.sigma_rule import SigmaRule
-from wavetele.common.waves import Vec, impedance, zeros
+from wavetele.common.waves import Vec, zeros
 
-__all__ = ["MASTER_FIELDS", "SLAVE_FIELDS", "SigmaPolicy", "Station", "expand_fields"]
+__all__ = ["MASTER_FIELDS", "SLAVE_FIELDS", "SigmaPolicy", "Station", "expand_fields", "own_code"]
 
 _NO_ESTIMATE = DelayEstimate(0.0, 0.0, False)
 
@@ -123,17 +126,32 @@ def _flat(values: tuple) -> tuple:
     return tuple(out)
 
 
-# CPython (3.11) specialises attribute access per code object and for one type at a time: helpers
-# shared by both station classes, stepped alternately by the lockstep simulator, would miss on
-# every other call, so each station class gets its own copy of these (by __init_subclass__)
-_PER_TICK = ("_receive", "_link_lost", "_packet", "_row")
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def own_code(f: _F) -> _F:
+    """``f`` with a code object of its own, for a station class to bind as its method.
+
+    CPython (3.11) specialises each attribute access in a code object for one type at a time. The
+    lockstep simulator steps a master and a slave alternately, so per-tick code both classes ran
+    as one function (``Station.step``, ``Station._row``) would miss at its ``self.…`` accesses on
+    almost every call and take the generic lookup; each station class binds its own copy instead.
+    Measured on paper-fig9 (2026-12-21): 130.7 k instructions per tick with the copies, 140.0 k
+    without (valgrind, 20 s runs); in ``wavetele bench --only sim`` the row "shared code" took
+    1.12× the time per tick of the row "own code" (median of 16 runs on a shared 2-core VM). A
+    real-time process steps one station and gains nothing from it.
+    """
+    g = types.FunctionType(f.__code__.replace(), f.__globals__, f.__name__, f.__defaults__, f.__closure__)
+    g.__kwdefaults__ = f.__kwdefaults__
+    return functools.update_wrapper(g, f)  # type: ignore[return-value]
 
 
 class Station:
-    """The shared part of a station; ``MasterStation`` and ``SlaveStation`` add their side."""
+    """The shared part of a station; ``MasterStation`` and ``SlaveStation`` add their side (``_control``)."""
 
-    # slots: a station has more attributes than CPython keeps in a compact instance dict (30), and
-    # with a full dict every ``self.method()`` call in the tick takes the slow, unspecialised path
+    # slots: 2 % fewer instructions per tick of the paper-fig9 sim than instance dicts (valgrind,
+    # 2026-12-21: 130.7 k vs 133.0 k), and no cliff at 30 attributes, past which an instance dict
+    # loses CPython's specialised attribute access (a station has 29–30)
     __slots__ = (
         "W_out",
         "_hold_on_blackout",
@@ -150,7 +168,6 @@ class Station:
         "j",
         "plant",
         "port",
-        "sc",
         "seq",
         "session",
         "sigma",
@@ -158,30 +175,19 @@ class Station:
         "t0_ns",
         "timeout_ticks",
         "w_out",
-        "z",
     )
     direction_out: int
+    fields: tuple[str, ...]
     coupler: MasterCoupler | SlaveCoupler
-
-    def __init_subclass__(cls, **kwargs: object) -> None:
-        """Give each station class its own copy of the per-tick helpers it inherits (see ``_PER_TICK``)."""
-        super().__init_subclass__(**kwargs)
-        for name in _PER_TICK:
-            if name not in cls.__dict__:  # a class's own override stays
-                f = getattr(cls, name)
-                copy = types.FunctionType(f.__code__.replace(), f.__globals__, name, f.__defaults__, f.__closure__)
-                copy.__kwdefaults__, copy.__annotations__ = f.__kwdefaults__, f.__annotations__
-                setattr(cls, name, copy)
+    plant: MassDamper
 
     def __init__(self, sc: Scenario, side: str, *, session: str, incarnation: int, t0_ns: int = 0):
-        self.sc = sc
         self.dt = sc.dt
         self.dt_ns = round(sc.dt * 1e9)
         self.dof = sc.run.dof
         self.session = session
         self.incarnation = incarnation
         self.t0_ns = t0_ns
-        self.z = impedance(sc.control.b, self.dof)
         estimator = make_estimator(sc.identification, sc.dt) if _identifies(sc, side) else None
         self.port = ReceivePort(self.dof, sc.dt, estimator, SequenceGate(), t0_ns=t0_ns)
         self.sigma_policy = SigmaPolicy(sc, side)
@@ -198,11 +204,25 @@ class Station:
         self.j = -1
         self.seq = 0
 
-    def _receive(self, j: int, arrivals, rx_ns, now: int) -> None:
-        """Admit this tick's packets (``rx_ns``: each one's arrival time, default the tick's), then
-        update the delay estimate and σ; after a silence longer than the link timeout the held
-        wave is zero if the scenario says so."""
+    def step(
+        self,
+        j: int,
+        arrivals: Sequence[WavePacket],
+        *,
+        rx_ns: Sequence[int] | None = None,
+        send_ns: int | None = None,
+        peer_alive: bool = True,
+    ) -> WavePacket:
+        """One tick: receive, the side's control (``_control``), meter energy; returns the packet to send.
+
+        ``rx_ns``: each arrival's receive time (default the tick's); ``send_ns``: the packet's send
+        time (default the tick's); ``peer_alive``: False when the caller knows the peer is gone.
+        """
+        self.j = j
+        now = self.t0_ns + j * self.dt_ns
         port = self.port
+        # receive: admit the packets, then update the delay estimate and σ; after a silence longer
+        # than the link timeout the held wave is zero if the scenario says so
         if arrivals:
             if rx_ns is None:
                 for p in arrivals:
@@ -219,52 +239,58 @@ class Station:
             if est is not self.est:  # σ follows τ̂ when it updates
                 self.est = est
                 self.sigma = self.sigma_policy.update(j * self.dt, est)
-
-    def _link_lost(self, j: int, peer_alive: bool) -> bool:
-        """The peer is gone (told by the caller), or silent while the scenario says hold on blackout."""
-        return not peer_alive or (self._hold_on_blackout and self.port.age_ticks(j) > self.timeout_ticks)
-
-    def _packet(self, j: int, send_ns: int) -> WavePacket:
-        self.W_out = self.W_out + self.w_out * self.dt
-        e = self.energy
-        p = WavePacket(
+        # the link is lost when the peer is gone (told by the caller), or silent while the scenario
+        # says hold on blackout
+        link_lost = not peer_alive or (self._hold_on_blackout and port.age_ticks(j) > self.timeout_ticks)
+        power_in = self._control(j, link_lost)
+        w_out, e = self.w_out, self.energy
+        e.step(power_in, w_out, self.coupler.w_used)
+        port.end_tick(j)
+        # the packet: this tick's wave, its integral, the cumulative energies
+        self.W_out = W_out = self.W_out + w_out * self.dt
+        seq = self.seq
+        self.seq = seq + 1
+        return WavePacket(
             self.session,
             self.direction_out,
             self.incarnation,
-            self.seq,
+            seq,
             j,
-            send_ns,
-            self.w_out,
-            self.W_out,
+            now if send_ns is None else send_ns,
+            w_out,
+            W_out,
             e.e_wave_sent,
             e.e_in,
             e.e_out,
             self.flags,
         )
-        self.seq += 1
-        return p
+
+    def _control(self, j: int, link_lost: bool) -> float:
+        """The side's part of tick ``j``: couple, act and move the plant; sets ``w_out`` and ``flags``
+        and returns the power that flowed into the channel at this port."""
+        raise NotImplementedError
 
     def _row(self, a: object, b: object, c: object, d: object) -> tuple:
         """The telemetry tuple: the common fields, then the side's four (``fields[-4:]``), flat for n DOF."""
-        j, port, e, comp = self.j, self.port, self.energy, self.coupler.compensator
-        held, est = port.held, self.est
+        j, dt, port, e, plant, coupler = self.j, self.dt, self.port, self.energy, self.plant, self.coupler
+        comp, zero, held, est = coupler.compensator, self._zero, port.held, self.est
         age = j - port.last_accept_j if port.last_accept_j >= 0 else 1 << 24
         row = (
-            j * self.dt,
-            self.plant.x,
-            self.plant.v,
+            j * dt,
+            plant.x,
+            plant.v,
             self.w_out,
             self.W_out,
-            self.coupler.w_used,
+            coupler.w_used,
             port.W,
-            self._zero if comp is None else comp.delta,
-            self._zero if comp is None else comp.correction,
+            zero if comp is None else comp.delta,
+            zero if comp is None else comp.correction,
             self.sigma,
             est.tau_s,
             est.confidence,
             1 if est.locked else 0,
             port.delay_s,
-            age * self.dt,
+            age * dt,
             e.e_in,
             e.e_out,
             e.e_wave_sent,
@@ -278,5 +304,3 @@ class Station:
             d,
         )
         return row if self.dof == 1 else _flat(row)
-
-    plant: MassDamper

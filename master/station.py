@@ -5,15 +5,13 @@ files, no clocks; ``wavetele master`` and the lockstep simulator step the same o
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 from wavetele.common.control import MasterCoupler
-from wavetele.common.packets import FLAG_FADING, M2S, WavePacket
+from wavetele.common.packets import FLAG_FADING, M2S
 from wavetele.common.plant import MassDamper, Operator
 from wavetele.common.scenario import Scenario
 from wavetele.common.schemes import make_master_coupler
-from wavetele.common.station import MASTER_FIELDS, Station
-from wavetele.common.waves import Vec, clip_norm, zeros
+from wavetele.common.station import MASTER_FIELDS, Station, own_code
+from wavetele.common.waves import Vec, clip_norm, impedance, zeros
 
 __all__ = ["MasterStation"]
 
@@ -31,7 +29,7 @@ class MasterStation(Station):
         self.plant = MassDamper(m.mass_kg, m.damping_ns_m, self.dof)
         op = sc.operator
         self.operator = Operator(op.reference.build(), op.kp_n_m, op.kd_ns_m, op.force_limit_n, self.dof)
-        self.coupler: MasterCoupler = make_master_coupler(sc, self.z)
+        self.coupler: MasterCoupler = make_master_coupler(sc, impedance(sc.control.b, self.dof))
         self.fade = 1.0
         self._fade_step = sc.dt / sc.safety.fade_s
         self._force_limit = sc.master.force_limit_n
@@ -39,35 +37,25 @@ class MasterStation(Station):
         self.f_op: Vec = zeros(self.dof)
         self.f_fb: Vec = zeros(self.dof)
 
-    def step(
-        self,
-        j: int,
-        arrivals: Sequence[WavePacket],
-        *,
-        rx_ns: Sequence[int] | None = None,
-        send_ns: int | None = None,
-        peer_alive: bool = True,
-    ) -> WavePacket:
-        """One tick: receive, couple, move the device, meter energy; returns the packet to send."""
-        self.j = j
-        now = self.t0_ns + j * self.dt_ns
-        self._receive(j, arrivals, rx_ns, now)
-        if self._link_lost(j, peer_alive):
-            fade = self.fade - self._fade_step
-            self.fade = fade if fade > 0.0 else 0.0  # max(0, ·) without max(): its call costs 0.2 µs (3.11)
+    def _control(self, j: int, link_lost: bool) -> float:
+        """Fade the feedback out while the link is lost (back in once it returns), couple, let the
+        operator act, move the device."""
+        if link_lost:
+            self.fade = max(0.0, self.fade - self._fade_step)
             self.flags = FLAG_FADING
         else:
-            fade = self.fade + self._fade_step
-            self.fade = fade if fade < 1.0 else 1.0
+            self.fade = min(1.0, self.fade + self._fade_step)
             self.flags = 0
         pl = self.plant
         f_fb, self.w_out = self.coupler.step(pl.x, pl.v, self.port, self.sigma)
         self.f_fb = f_fb = self.fade * clip_norm(f_fb, self._force_limit)
         self.ref, self.f_op = self.operator.act(j * self.dt, pl.x, pl.v)
         pl.step(self.f_op - f_fb, self.dt)
-        self.energy.step(self.coupler.power_in, self.w_out, self.coupler.w_used)
-        self.port.end_tick(j)
-        return self._packet(j, now if send_ns is None else send_ns)
+        return self.coupler.power_in
+
+    # this class's own copies of the per-tick code it shares with the slave (see own_code)
+    step = own_code(Station.step)
+    _row = own_code(Station._row)
 
     def telemetry(self) -> tuple:
         return self._row(self.ref, self.f_op, self.f_fb, self.fade)

@@ -6,15 +6,13 @@ simulator step the same object.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 from wavetele.common.control import SlaveCoupler
-from wavetele.common.packets import FLAG_HOLD, S2M, WavePacket
+from wavetele.common.packets import FLAG_HOLD, S2M
 from wavetele.common.plant import FreeSpace, MassDamper, environment_force
 from wavetele.common.scenario import Scenario
 from wavetele.common.schemes import make_slave_coupler
-from wavetele.common.station import SLAVE_FIELDS, Station
-from wavetele.common.waves import Vec, clip_norm, zeros
+from wavetele.common.station import SLAVE_FIELDS, Station, own_code
+from wavetele.common.waves import Vec, clip_norm, impedance, zeros
 
 __all__ = ["SlaveStation"]
 
@@ -22,7 +20,7 @@ __all__ = ["SlaveStation"]
 class SlaveStation(Station):
     """The robot's side: slave coupler with the paper's delay identification, robot, environment."""
 
-    __slots__ = ("_contact", "env", "f_act", "f_env", "holding", "v_d", "x_hold")
+    __slots__ = ("_contact", "_gains", "env", "f_act", "f_env", "holding", "v_d", "x_hold")
     direction_out = S2M
     fields = SLAVE_FIELDS
 
@@ -30,30 +28,21 @@ class SlaveStation(Station):
         super().__init__(sc, "slave", session=session, incarnation=incarnation, t0_ns=t0_ns)
         s = sc.slave
         self.plant = MassDamper(s.mass_kg, s.damping_ns_m, self.dof)
+        self._gains = s  # the safe hold's PD gains and force limit
         self.env = sc.environment
         self._contact = not isinstance(sc.environment, FreeSpace)
-        self.coupler: SlaveCoupler = make_slave_coupler(sc, self.z)
+        self.coupler: SlaveCoupler = make_slave_coupler(sc, impedance(sc.control.b, self.dof))
         self.holding = False
         self.x_hold: Vec = zeros(self.dof)
         self.v_d: Vec = zeros(self.dof)
         self.f_act: Vec = zeros(self.dof)
         self.f_env: Vec = zeros(self.dof)
 
-    def step(
-        self,
-        j: int,
-        arrivals: Sequence[WavePacket],
-        *,
-        rx_ns: Sequence[int] | None = None,
-        send_ns: int | None = None,
-        peer_alive: bool = True,
-    ) -> WavePacket:
-        """One tick: receive and identify, couple (or hold safely), move the robot; returns the packet."""
-        self.j = j
-        now = self.t0_ns + j * self.dt_ns
-        self._receive(j, arrivals, rx_ns, now)
-        pl, s = self.plant, self.sc.slave
-        if self._link_lost(j, peer_alive):
+    def _control(self, j: int, link_lost: bool) -> float:
+        """Hold the robot where it is while the link is lost, else couple; the environment acts,
+        the robot moves. No power flows into the channel while holding."""
+        pl, s = self.plant, self._gains
+        if link_lost:
             if not self.holding:
                 self.holding, self.x_hold = True, pl.x
             self.flags = FLAG_HOLD
@@ -72,9 +61,11 @@ class SlaveStation(Station):
             self.f_act, self.w_out, self.v_d = self.coupler.step(pl.x, pl.v, self.port, self.sigma)
         self.f_env = environment_force(self.env, pl.x, pl.v) if self._contact else self._zero
         pl.step(self.f_act + self.f_env, self.dt)
-        self.energy.step(0.0 if self.holding else self.coupler.power_in, self.w_out, self.coupler.w_used)
-        self.port.end_tick(j)
-        return self._packet(j, now if send_ns is None else send_ns)
+        return 0.0 if self.holding else self.coupler.power_in
+
+    # this class's own copies of the per-tick code it shares with the master (see own_code)
+    step = own_code(Station.step)
+    _row = own_code(Station._row)
 
     def telemetry(self) -> tuple:
         return self._row(self.coupler.x_d, self.v_d, self.f_act, self.f_env)

@@ -30,7 +30,10 @@ from wavetele.common.identification import IdentificationConfig
 from wavetele.common.identification.correlation import CorrelationEstimator
 from wavetele.common.identification.gcc_phat import cross_correlation_fft
 from wavetele.common.scenario import load_scenario
+from wavetele.common.station import Station
+from wavetele.master.station import MasterStation
 from wavetele.sim.lockstep import simulate
+from wavetele.slave.station import SlaveStation
 
 __all__ = ["bench_identification", "bench_simulator", "register"]
 
@@ -90,29 +93,55 @@ def _identification_row(n_lags: int, window: int) -> dict:
     }
 
 
+class _SharedCodeMaster(MasterStation):
+    """The master running ``Station``'s per-tick code itself, not its own copy (see ``own_code``)."""
+
+    __slots__ = ()
+    step = Station.step
+    _row = Station._row
+
+
+class _SharedCodeSlave(SlaveStation):
+    """The slave running ``Station``'s per-tick code itself, not its own copy (see ``own_code``)."""
+
+    __slots__ = ()
+    step = Station.step
+    _row = Station._row
+
+
 def bench_simulator(scenarios: tuple[str, ...] = ("paper-fig9", "paper-fig4"), repeats: int = 3) -> list[dict]:
-    """60 s, 1 kHz, 1-DOF runs: wall time and speed as a multiple of real time (median of repeats)."""
-    rows = []
-    for name in scenarios:
-        sc = load_scenario(name)
-        sc = replace(sc, run=replace(sc.run, duration_s=60.0))
-        walls = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            simulate(sc)
-            walls.append(time.perf_counter() - t0)
-        wall = statistics.median(walls)
-        rows.append(
-            {
-                "scenario": name,
-                "mode": sc.control.mode,
-                "sim_s": 60.0,
-                "wall_s": wall,
-                "x_realtime": 60.0 / wall,
-                "us_per_tick": wall / 60_000 * 1e6,
-            }
-        )
+    """60 s, 1 kHz, 1-DOF runs: wall time and speed as a multiple of real time (median of repeats).
+
+    A last row runs the first scenario again with stations that share ``Station``'s per-tick code
+    instead of binding their own copies (``own_code``): what the copies are kept for."""
+    rows = [_simulator_row(name, repeats, "own code", None) for name in scenarios]
+    rows.append(_simulator_row(scenarios[0], repeats, "shared code", (_SharedCodeMaster, _SharedCodeSlave)))
     return rows
+
+
+def _simulator_row(
+    name: str, repeats: int, stations: str, classes: tuple[type[MasterStation], type[SlaveStation]] | None
+) -> dict:
+    sc = load_scenario(name)
+    sc = replace(sc, run=replace(sc.run, duration_s=60.0))
+    walls, cpus = [], []
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        simulate(sc, stations=classes)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    wall = statistics.median(walls)
+    return {
+        "scenario": name,
+        "mode": sc.control.mode,
+        "stations": stations,
+        "sim_s": 60.0,
+        "wall_s": wall,
+        "x_realtime": 60.0 / wall,
+        "us_per_tick": wall / 60_000 * 1e6,
+        # CPU time: less disturbed than wall time by the other processes of a shared machine
+        "cpu_us_per_tick": statistics.median(cpus) / 60_000 * 1e6,
+    }
 
 
 def _cell(value: object, fmt: str) -> str:
@@ -275,9 +304,11 @@ _LAYOUT = {
         [
             ("scenario", "scenario", "s"),
             ("mode", "mode", "s"),
+            ("stations", "stations", "s"),
             ("wall_s", "wall [s]", ".2f"),
             ("x_realtime", "× real time", ".1f"),
             ("us_per_tick", "µs/tick", ".1f"),
+            ("cpu_us_per_tick", "CPU µs/tick", ".1f"),
         ],
     ),
     "loops": (

@@ -92,11 +92,19 @@ def _columns(prefix: str, names: tuple[str, ...], rows: list[bytes]) -> Series:
     return {f"{prefix}.{name}": table[:, i] for i, name in enumerate(names)}
 
 
-def simulate(sc: Scenario, *, progress: Callable[[float], None] | None = None) -> SimResult:
-    """Run the scenario to its end; returns every station field per tick plus the network truth."""
+def simulate(
+    sc: Scenario,
+    *,
+    progress: Callable[[float], None] | None = None,
+    stations: tuple[type[MasterStation], type[SlaveStation]] | None = None,
+) -> SimResult:
+    """Run the scenario to its end; returns every station field per tick plus the network truth.
+
+    ``stations``: other master and slave classes to step (``wavetele bench`` measures variants)."""
     dt = sc.dt
-    master = MasterStation(sc)
-    slave = SlaveStation(sc)
+    master_cls, slave_cls = (MasterStation, SlaveStation) if stations is None else stations
+    master = master_cls(sc)
+    slave = slave_cls(sc)
     net = sc.network
     seed = net.seed if net.seed else sc.run.seed
     fwd = _Channel(LinkModel(net.forward, seed=seed, direction="forward"), dt)
