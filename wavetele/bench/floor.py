@@ -41,11 +41,11 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from wavetele.kit.cpu import proc_stat, ticks_to_s
+from wavetele.kit.cpu import STEADY_MARGIN_S, proc_stat, steady_window, ticks_to_s
 
 __all__ = ["ProcessTree", "floor", "main", "process_name", "stack", "window_cores"]
 
-MARGIN_S = 0.5  # skipped at each end of a run's CPU window: start-up and shutdown are not the steady cost
+
 POLL_S = 0.5  # how often stack() reads /proc
 READY_TIMEOUT_S = 20.0  # a floor process that is not listening by then has failed
 GO_AFTER_S = 0.5  # from the last floor process's readiness to tick 0: the declarations reach the peers
@@ -287,8 +287,8 @@ def floor(seconds: float, *, rate_hz: float = 1000.0, rt_priority: int = 10) -> 
     from wavetele.kit.cpu import CpuMeter
     from wavetele.kit.zenoh_session import EPHEMERAL, zenoh_argv
 
-    if seconds <= 2 * MARGIN_S:
-        raise ValueError(f"seconds must exceed {2 * MARGIN_S:g} (the CPU window skips {MARGIN_S:g} s at each end)")
+    if seconds <= 2 * STEADY_MARGIN_S:
+        raise ValueError(f"seconds must exceed {2 * STEADY_MARGIN_S:g} (the CPU window skips {STEADY_MARGIN_S:g} s at each end)")
     session = f"floor-{secrets.token_hex(4)}"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     procs: dict[str, subprocess.Popen] = {}
@@ -331,9 +331,9 @@ def floor(seconds: float, *, rate_hz: float = 1000.0, rt_priority: int = 10) -> 
                 + (f", loops SCHED_FIFO {rt_priority}" if rt_priority > 0 else "")
             )
             meter = CpuMeter({role: p.pid for role, p in procs.items()})
-            _sleep_until_ns(start_ns + round(MARGIN_S * 1e9))
+            _sleep_until_ns(start_ns + round(STEADY_MARGIN_S * 1e9))
             meter.start()
-            _sleep_until_ns(start_ns + round((seconds - MARGIN_S) * 1e9))
+            _sleep_until_ns(start_ns + round((seconds - STEADY_MARGIN_S) * 1e9))
             cpu = meter.stop()
             for role in ("master", "slave"):
                 code = procs[role].wait(timeout=seconds + 30)
@@ -359,7 +359,7 @@ def floor(seconds: float, *, rate_hz: float = 1000.0, rt_priority: int = 10) -> 
     return {
         "seconds": seconds,
         "rate_hz": rate_hz,
-        "window_s": seconds - 2 * MARGIN_S,
+        "window_s": seconds - 2 * STEADY_MARGIN_S,
         "cores": cores,
         "packets": {
             "master": {"sent": m["sent"], "received": m["received"]},
@@ -608,8 +608,8 @@ def _start_ns(meter: ProcessTree) -> int | None:
 
 def _steady_window(start_ns: int, seconds: float) -> tuple[float, float]:
     """Wall-clock seconds of the stack's steady window: the one ``wavetele run`` reads its own ``cpu`` over."""
-    margin = min(MARGIN_S, seconds / 10)
-    return start_ns / 1e9 + margin, start_ns / 1e9 + seconds - margin
+    begin_ns, end_ns = steady_window(start_ns, seconds)
+    return begin_ns / 1e9, end_ns / 1e9
 
 
 def _without_hogs(cores: Mapping[str, float]) -> tuple[dict[str, float], float]:
@@ -783,9 +783,9 @@ def _table_main(args: argparse.Namespace) -> int:
             _say(f"{prefix} {what}: exit {res['exit_code']}, " + ("no steady window" if total is None else f"{total:.2f} cores"))
     text = table(rows)
     pk = rows["floor"]["packets"]
-    margin = min(MARGIN_S, args.seconds / 10)
+    margin = min(STEADY_MARGIN_S, args.seconds / 10)
     print(
-        f"cores over each run's steady window (tick 0 + {margin:g} s to its end − {margin:g} s; the floor ±{MARGIN_S:g} s), "
+        f"cores over each run's steady window (tick 0 + {margin:g} s to its end − {margin:g} s; the floor ±{STEADY_MARGIN_S:g} s), "
         f"{args.seconds:g} s runs, {args.scenario}; hogged: {args.hogs} busy loops beside the stack, not counted"
     )
     print(text)
@@ -831,8 +831,8 @@ def main(argv: list[str] | None = None) -> int:
         add_zenoh_args(r, listens_on_rendezvous=role == "relay")  # the relay connects to nobody; the stations to it
         r.set_defaults(func=_run_relay if role == "relay" else _run_station, role=role)
     args = p.parse_args(argv)
-    if args.command == "table" and (args.seconds <= 2 * MARGIN_S or args.hogs < 0):
-        p.error(f"--seconds must exceed {2 * MARGIN_S:g} and --hogs must not be negative")
+    if args.command == "table" and (args.seconds <= 2 * STEADY_MARGIN_S or args.hogs < 0):
+        p.error(f"--seconds must exceed {2 * STEADY_MARGIN_S:g} and --hogs must not be negative")
     return int(args.func(args) or 0)
 
 

@@ -12,9 +12,18 @@ import resource
 import time
 from collections.abc import Mapping
 
-__all__ = ["CpuMeter", "cpu_seconds", "own_cpu_seconds", "proc_stat", "ticks_to_s"]
+__all__ = ["STEADY_MARGIN_S", "CpuMeter", "cpu_seconds", "own_cpu_seconds", "proc_stat", "steady_window", "ticks_to_s"]
 
 _TICK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+STEADY_MARGIN_S = 0.5  # left out at each end of a run's CPU window: start-up and shutdown are not the steady cost
+
+
+def steady_window(start_ns: int, duration_s: float) -> tuple[int, int]:
+    """Wall-clock ns of a run's steady part: tick 0 plus the margin to its end minus the margin (a tenth in short runs)."""
+    margin = min(STEADY_MARGIN_S, duration_s / 10)
+    return start_ns + round(margin * 1e9), start_ns + round((duration_s - margin) * 1e9)
 
 
 def proc_stat(pid: int) -> tuple[str, list[bytes]] | None:

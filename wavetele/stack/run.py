@@ -26,7 +26,7 @@ from wavetele.analysis.runfiles import headline_json, json_safe
 from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
 from wavetele.common.scenario import Scenario, scenario_from_args, scenario_path
-from wavetele.kit.cpu import CpuMeter
+from wavetele.kit.cpu import CpuMeter, steady_window
 from wavetele.kit.progress import Progress
 from wavetele.kit.shutdown import GracefulStop
 from wavetele.kit.tomlout import dumps
@@ -232,7 +232,7 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
             progress = Progress(f"run {cfg.scenario.run.name}", enabled=cfg.status)
             total = cfg.scenario.run.duration_s
             meter = CpuMeter({k.role: k.proc.pid for k in kids if k.proc is not None})
-            begin_ns, end_ns = _cpu_window(start_ns, total)
+            begin_ns, end_ns = steady_window(start_ns, total)
             metering = False
             while any(k.poll() is None for k in stations):
                 now_ns = time.time_ns()
@@ -276,12 +276,6 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
     else:
         code = 1 if failed else 0
     return (code if code else (130 if stop.signal_name else 0)), metrics
-
-
-def _cpu_window(start_ns: int, duration_s: float) -> tuple[int, int]:
-    """When to read the processes' CPU: the steady run, without its first and last half second (start-up, shutdown)."""
-    margin = min(0.5, duration_s / 10)
-    return start_ns + round(margin * 1e9), start_ns + round((duration_s - margin) * 1e9)
 
 
 EXIT_INCOMPLETE = 3  # the run went through, but the recording lacks records the processes produced (metrics say which)
