@@ -4,9 +4,9 @@
 |---|---|---|
 | ``m2s/sent``, ``s2m/sent`` | master, slave | wave packet (msgpack) as sent |
 | ``m2s/recv``, ``s2m/recv`` | netem (or nobody when direct) | the same bytes after the network |
-| ``state/master``, ``state/slave`` | master, slave | batch every 10 ms: a telemetry row per tick and the wave packets sent (``batch``) |
+| ``state/master``, ``state/slave`` | master, slave | batch every 20 ms: a telemetry row per tick and the wave packets sent (``batch``) |
 | ``status/master``, ``status/slave`` | master, slave | a small map 20 times a second: the peer's proof of life, the status line |
-| ``netem/truth`` | netem | batch every 10 ms: one row per packet fate (``batch``) |
+| ``netem/truth`` | netem | batch every 20 ms: one row per packet fate (``batch``) |
 | ``netem/control`` | netem (queryable) | get / set the running configuration (JSON) |
 | ``netem/state`` | netem | configuration and counters, once a second (msgpack) |
 | ``clock/master``, ``clock/slave`` | master, slave (queryables) | NTP-style four-timestamp replies |

@@ -7,7 +7,9 @@ numbers per sender incarnation so duplicates and replays do nothing.
 
 from __future__ import annotations
 
+import functools
 import math
+import struct
 from dataclasses import dataclass, field
 
 import msgpack
@@ -24,10 +26,13 @@ __all__ = [
     "PROTOCOL_VERSION",
     "S2M",
     "DecodeResult",
+    "PacketLayout",
     "SequenceGate",
     "WavePacket",
     "decode",
     "encode",
+    "layout",
+    "layout_seq",
 ]
 
 PROTOCOL_VERSION = 1
@@ -38,6 +43,8 @@ FLAG_FADING = 2  # sender is fading its output after a link loss
 MAX_PACKET_BYTES = 2048
 MAX_DOF = 16
 _U64 = 2**64
+_INF = math.inf
+_DOF_BYTES = 18  # one more DOF: a float64 with its msgpack marker in each of w and W
 _KEYS = frozenset(("v", "sid", "dir", "inc", "seq", "tick", "t", "w", "W", "ew", "ei", "eo", "f"))
 
 DROP_REASONS = (
@@ -89,7 +96,12 @@ def _as_list(x: Vec) -> list[float]:
 
 
 def encode(p: WavePacket) -> bytes:
-    """The msgpack bytes of a packet (a map with short keys; see README's wire table)."""
+    """The msgpack bytes of a packet (a map with short keys; see the wire table in docs/processes.md)."""
+    return layout(p.session, p.direction, len(p.w) if isinstance(p.w, np.ndarray) else 1).encode(p)
+
+
+def _encode_map(p: WavePacket) -> bytes:
+    """The shortest msgpack form, for a packet the fixed layout cannot hold (an integer outside uint64)."""
     return msgpack.packb(
         {
             "v": PROTOCOL_VERSION,
@@ -108,6 +120,112 @@ def encode(p: WavePacket) -> bytes:
         },
         use_bin_type=True,
     )
+
+
+class PacketLayout:
+    """The fixed bytes of one stream's packets, so one ``struct`` call writes a packet and one reads it.
+
+    A stream's session, direction and DOF count never change, so our encoder writes every packet
+    of it in one layout: the same msgpack map (keys in one order) with every integer as uint64 and
+    every float as float64, even where msgpack has shorter forms. Any msgpack reader takes it; only
+    the integers' widths are fixed. ``decode`` checks every fixed byte (keys, type markers, version,
+    session, direction) and hands anything else to the strict map decoder, so another encoder's
+    packets and hostile bytes get exactly the verdicts they always did. Why: the map codec was
+    10–35 µs of a station's tick in a live run, cold-cached after the loop's sleep.
+    """
+
+    __slots__ = ("_chunks", "_struct", "_template", "direction", "dof", "session", "size")
+
+    def __init__(self, session: str, direction: int, dof: int):
+        self.session, self.direction, self.dof = session, direction, dof
+        pack = msgpack.packb
+        n = len(_KEYS)
+        head = bytes([0x80 | n]) + b"".join(pack(x) for x in ("v", PROTOCOL_VERSION, "sid", session, "dir", direction))
+        chunks: list[bytes] = []
+        codes: list[str] = []
+
+        def value(prefix: bytes, marker: bytes, code: str) -> None:
+            chunks.append(prefix + marker)
+            codes.append(code)
+
+        def vector(key: str) -> None:
+            value(pack(key) + b"\xdc" + dof.to_bytes(2, "big"), b"\xcb", "d")  # array16 for any count: 18 bytes a DOF
+            for _ in range(dof - 1):
+                value(b"", b"\xcb", "d")
+
+        value(head + pack("inc"), b"\xcf", "Q")
+        for key in ("seq", "tick", "t"):
+            value(pack(key), b"\xcf", "Q")
+        vector("w")
+        vector("W")
+        for key in ("ew", "ei", "eo"):
+            value(pack(key), b"\xcb", "d")
+        value(pack("f"), b"\xcf", "Q")
+        self._struct = struct.Struct(">" + "".join(f"{len(c)}s{code}" for c, code in zip(chunks, codes, strict=True)))
+        self._chunks = tuple(chunks)
+        self._template = [x for c in chunks for x in (c, 0)]
+        self.size = self._struct.size
+
+    def encode(self, p: WavePacket) -> bytes:
+        a = self._template.copy()
+        a[1], a[3], a[5], a[7] = p.incarnation, p.seq, p.tick, p.send_ns
+        dof = self.dof
+        if dof == 1:
+            w, big_w = p.w, p.W
+            if type(w) is not float or type(big_w) is not float:  # a one-entry array, a numpy scalar
+                w, big_w = _as_list(w)[0], _as_list(big_w)[0]
+            a[9], a[11] = w, big_w
+            e = 13
+        else:
+            e = 9 + 4 * dof
+            a[9 : 9 + 2 * dof : 2] = p.w.tolist()  # type: ignore[union-attr]
+            a[9 + 2 * dof : e : 2] = p.W.tolist()  # type: ignore[union-attr]
+        a[e], a[e + 2], a[e + 4], a[e + 6] = p.e_wave, p.e_in, p.e_out, p.flags
+        try:
+            return self._struct.pack(*a)
+        except struct.error:  # an integer outside uint64 (no packet of ours): the general form says what it is
+            return _encode_map(p)
+
+    def values(self, data: bytes) -> tuple | None:
+        """The varying fields in wire order (inc, seq, tick, t, w…, W…, ew, ei, eo, f) when ``data`` is in this
+        layout (every fixed byte as it must be), else None."""
+        if len(data) == self.size:
+            v = self._struct.unpack(data)
+            if v[0::2] == self._chunks:
+                return v[1::2]
+        return None
+
+    def decode(self, data: bytes) -> DecodeResult:
+        """Strictly decode one packet of this stream; never raises (see ``decode``)."""
+        x = self.values(data)
+        if x is not None:
+            if self.dof == 1:
+                inc, seq, tick, t, w, big_w, ew, ei, eo, f = x
+                ok = -1e12 <= w <= 1e12 and -1e12 <= big_w <= 1e12  # also false for NaN
+            else:
+                inc, seq, tick, t = x[:4]
+                ew, ei, eo, f = x[-4:]
+                w, big_w = np.array(x[4 : 4 + self.dof]), np.array(x[4 + self.dof : -4])
+                ok = bool(np.all(np.abs(w) <= 1e12)) and bool(np.all(np.abs(big_w) <= 1e12))
+            if ok and -_INF < ew < _INF and -_INF < ei < _INF and -_INF < eo < _INF:
+                return DecodeResult(WavePacket(self.session, self.direction, inc, seq, tick, t, w, big_w, ew, ei, eo, f))
+        return _decode_map(data, session=self.session, direction=self.direction, dof=self.dof)
+
+
+@functools.lru_cache(maxsize=64)
+def layout(session: str, direction: int, dof: int) -> PacketLayout:
+    """The layout of one stream's packets (built once: a few µs)."""
+    return PacketLayout(session, direction, dof)
+
+
+def layout_seq(data: bytes, session: str, direction: int) -> int | None:
+    """The ``seq`` of a packet of this session and direction in our fixed layout (any DOF count), else None:
+    a relay's way to read it without a msgpack decode."""
+    dof, rest = divmod(len(data) - layout(session, direction, 1).size, _DOF_BYTES)
+    if rest or not 0 <= dof < MAX_DOF:
+        return None
+    x = layout(session, direction, dof + 1).values(data)
+    return None if x is None else x[1]
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,6 +258,11 @@ def _vector(x: object, dof: int) -> Vec | str:
 
 def decode(data: bytes, *, session: str, direction: int, dof: int) -> DecodeResult:
     """Strictly decode one packet for this session, direction and DOF count; never raises."""
+    return layout(session, direction, dof).decode(data)
+
+
+def _decode_map(data: bytes, *, session: str, direction: int, dof: int) -> DecodeResult:
+    """The strict decoder of any msgpack encoding of a packet: every drop reason is decided here."""
     if len(data) > MAX_PACKET_BYTES:
         return _drop("too-large")
     try:

@@ -18,15 +18,17 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import msgpack
 from wavetele.common.config import to_dict
 from wavetele.common.histogram import Histogram
 from wavetele.common.keys import DIRECTIONS as ALL_DIRECTIONS
+from wavetele.common.keys import direction_of
 from wavetele.common.network import LinkModel, NetworkConfig
+from wavetele.common.packets import layout_seq
 
-__all__ = ["DIRECTIONS", "Copy", "Netem", "Pair", "payload_seq"]
+__all__ = ["DIRECTIONS", "TRUTH_FIELDS", "Copy", "Netem", "Pair", "TruthRecord", "payload_seq"]
 
 DIRECTIONS = tuple(d.link for d in ALL_DIRECTIONS)
 
@@ -68,10 +70,16 @@ def payload_seq(payload: bytes) -> int | None:
     return None
 
 
+LEAD_WINDOW = 1000  # ``min_lead_ns`` covers the last 1000–2000 delivered copies
+_NO_LEAD = 2**63 - 1
+MODEL_TIMED_EVERY = 16  # one admission in this many is timed (``model_us``): two clock reads and a histogram each
+
+
 class _Link:
     """One direction: its model, the lock around it, and its tallies."""
 
     def __init__(self, direction: str, net: NetworkConfig):
+        self.code = direction_of(direction).code  # the wire's ``dir`` of its wave packets
         self.model = LinkModel(getattr(net, direction), seed=net.seed, direction=direction)
         self.lock = threading.Lock()
         self.last_s = -math.inf
@@ -87,8 +95,10 @@ class _Link:
 class Netem:
     """Admission and book-keeping of every packet of every pair.
 
-    ``schedule(due_ns, copy)`` receives each delivered copy; ``truth(record)`` receives one map
-    per copy: at admission for dropped ones, at release (or exit) for the others.
+    ``schedule(due_ns, copy)`` receives each delivered copy; ``truth(record)`` receives one
+    ``TruthRecord`` per copy: at admission for dropped ones, at release (or exit) for the others.
+    ``session``: the wave packets' session, whose fixed layout gives their ``seq`` without a msgpack
+    decode (any other payload is decoded).
     """
 
     def __init__(
@@ -99,19 +109,31 @@ class Netem:
         schedule: Callable[[int, Copy], None],
         truth: Callable[[dict[str, Any]], None],
         max_bytes: int = 65536,
+        session: str | None = None,
     ):
         self._set_net(net)
+        self.session = session
         self.epoch_ns = epoch_ns
         self.max_bytes = max_bytes
         self._schedule = schedule
         self._truth = truth
         self._links = {d: _Link(d, net) for d in DIRECTIONS}
+        # the shortest lead (due − arrival) of the delivered copies, in two buckets of LEAD_WINDOW: the previous
+        # and the current; a hint for how soon after arrival a packet must be taken (a race between threads
+        # calling ``arrive`` can only lose one copy's lead)
+        self._leads = [_NO_LEAD, _NO_LEAD]
+        self._lead_count = 0
 
     def arrive(self, pair: Pair, key: str, payload: bytes, arrival_ns: int) -> None:
         """Admit a packet that arrived on ``key`` (matching ``pair.source``) at ``arrival_ns``."""
         link = self._links[pair.direction]
         size = len(payload)
-        seq = payload_seq(payload) if size <= self.max_bytes else None
+        seq = None
+        if size <= self.max_bytes:
+            if self.session is not None:
+                seq = layout_seq(payload, self.session, link.code)
+            if seq is None:
+                seq = payload_seq(payload)
         with link.lock:
             n = link.n
             link.n += 1
@@ -124,18 +146,36 @@ class Netem:
                 # the model wants non-decreasing arrivals; pairs sharing a direction may interleave slightly out of order
                 t = max((arrival_ns - self.epoch_ns) / 1e9, link.last_s)
                 link.last_s = t
-                start = time.perf_counter_ns()
-                decisions = link.model.admit(t, size)
-                link.model_ns.add(time.perf_counter_ns() - start)
+                if n % MODEL_TIMED_EVERY:
+                    decisions = link.model.admit(t, size)
+                else:
+                    start = time.perf_counter_ns()
+                    decisions = link.model.admit(t, size)
+                    link.model_ns.add(time.perf_counter_ns() - start)
         if decisions is None:
             self._truth(_record(pair.direction, key, seq, n, 0, size, arrival_ns, math.nan, None, None, "too-large"))
             return
         for d in decisions:
             if d.fate == "delivered":
                 due_ns = self.epoch_ns + round(d.due_s * 1e9)
+                self._lead(due_ns - arrival_ns)
                 self._schedule(due_ns, Copy(pair, key, seq, n, d.copy, payload, arrival_ns, d.planned_delay_s, due_ns))
             else:
                 self._truth(_record(pair.direction, key, seq, n, d.copy, size, arrival_ns, d.planned_delay_s, None, None, d.fate))
+
+    def _lead(self, lead_ns: int) -> None:
+        leads = self._leads
+        if lead_ns < leads[1]:
+            leads[1] = lead_ns
+        self._lead_count += 1
+        if self._lead_count >= LEAD_WINDOW:
+            self._lead_count = 0
+            self._leads = [leads[1], _NO_LEAD]
+
+    def min_lead_ns(self) -> int | None:
+        """The shortest lead (due − arrival) among the last 1000–2000 delivered copies; None before the first."""
+        lead = min(self._leads)
+        return None if lead == _NO_LEAD else lead
 
     def released(self, c: Copy, release_ns: int) -> None:
         """Book a copy handed to the transport at ``release_ns`` (release thread only)."""
@@ -211,26 +251,29 @@ class Netem:
                 "in_flight": max(0, accepted - link.released - link.shutdown),
                 "applied_delay_s": link.applied_ns.summary(1e-9),
                 "lateness_us": link.lateness_ns.summary(1e-3),
-                "model_us": link.model_ns.summary(1e-3),
+                "model_us": link.model_ns.summary(1e-3),  # of one admission in MODEL_TIMED_EVERY
             }
         return out
 
 
-# the fields of a truth record, in the order ``_record`` builds them (a batch carries its rows in this order)
-TRUTH_FIELDS = (
-    "key",
-    "dir",
-    "seq",
-    "n",
-    "copy",
-    "size",
-    "arrival_ns",
-    "planned_delay_s",
-    "due_ns",
-    "release_ns",
-    "lateness_ns",
-    "fate",
-)
+class TruthRecord(NamedTuple):
+    """What netem did with one copy of one packet (a row of ``netem/truth``)."""
+
+    key: str
+    dir: str
+    seq: int
+    n: int
+    copy: int
+    size: int
+    arrival_ns: int
+    planned_delay_s: float
+    due_ns: int | None
+    release_ns: int | None
+    lateness_ns: int | None
+    fate: str
+
+
+TRUTH_FIELDS = TruthRecord._fields  # a batch carries its rows in this order
 
 
 def _record(
@@ -245,18 +288,6 @@ def _record(
     due_ns: int | None,
     release_ns: int | None,
     fate: str,
-) -> dict[str, Any]:
-    return {
-        "key": key,
-        "dir": direction,
-        "seq": seq,
-        "n": n,
-        "copy": copy,
-        "size": size,
-        "arrival_ns": arrival_ns,
-        "planned_delay_s": planned_delay_s,
-        "due_ns": due_ns,
-        "release_ns": release_ns,
-        "lateness_ns": None if release_ns is None or due_ns is None else release_ns - due_ns,
-        "fate": fate,
-    }
+) -> TruthRecord:
+    lateness = None if release_ns is None or due_ns is None else release_ns - due_ns
+    return TruthRecord(key, direction, seq, n, copy, size, arrival_ns, planned_delay_s, due_ns, release_ns, lateness, fate)

@@ -28,8 +28,8 @@ from wavetele.common.keys import SessionKeys, suffix_of
 from wavetele.common.network import NetworkConfig
 from wavetele.common.scenario import load_scenario
 from wavetele.netem.control import apply_update, get_config, set_config
-from wavetele.netem.core import DIRECTIONS, TRUTH_FIELDS, Copy, Netem, Pair
-from wavetele.netem.proxy_args import POLL_US, SPIN_US, SWITCH_INTERVAL_US
+from wavetele.netem.core import DIRECTIONS, TRUTH_FIELDS, Copy, Netem, Pair, TruthRecord
+from wavetele.netem.proxy_args import POLL_MIN_US, POLL_US, SPIN_US, SWITCH_INTERVAL_US
 from wavetele.netem.scheduler import ReleaseScheduler, WallClock
 from zenoh.handlers import FifoChannel
 
@@ -65,7 +65,7 @@ class ProxyConfig:
     max_bytes: int = 65536  # larger payloads are dropped (fate too-large)
     drain: bool = False  # at stop, release what is in flight at its due time instead of dropping it
     spin_us: float = SPIN_US  # the release thread spins this long before each due time
-    poll_us: float = POLL_US  # and takes arrivals at least this often between releases
+    poll_us: float = POLL_US  # and takes arrivals at least this often between releases (more often for short leads)
     switch_interval_us: float = SWITCH_INTERVAL_US  # sys.setswitchinterval while running
     rt_priority: int = 0  # SCHED_FIFO priority of the release thread (0: normal scheduling)
     report_period_s: float = 1.0  # meta and state publication period
@@ -112,6 +112,9 @@ def _check_loops(pairs: tuple[Pair, ...], keys: SessionKeys) -> None:
                 )
 
 
+_PUT = zenoh.SampleKind.PUT
+
+
 class _Proxy:
     """The Zenoh side of a running proxy: arrivals, release, control, reports.
 
@@ -131,7 +134,7 @@ class _Proxy:
         self.errors = 0
         self.foreign_stamps = 0  # samples without our ingress timestamp: stamped when taken instead
         self.wake_lateness = Histogram()  # start of each release batch after the earliest due time in it (ns)
-        self._zid = str(session.zid())
+        self._zid = session.zid()
         self._error_kinds: set[str] = set()
         self._control_lock = threading.Lock()
         self._truth_pub = declare_record_publisher(session, self.keys.truth)
@@ -143,19 +146,26 @@ class _Proxy:
         self._state_pub = declare_data_publisher(session, self.keys.netem_state)
         self._meta_pub = declare_data_publisher(session, self.keys.meta("netem"))
         self._outs = {p.target: declare_wave_publisher(session, p.target) for p in cfg.pairs}
+        self._poll_max_ns = round(cfg.poll_us * 1e3)
+        self._poll_min_ns = min(self._poll_max_ns, round(POLL_MIN_US * 1e3))
         self.scheduler: ReleaseScheduler[Copy] = ReleaseScheduler(
             self._release,
             self.now,
             poll=self._poll,
             spin_ns=round(cfg.spin_us * 1e3),
-            poll_ns=round(cfg.poll_us * 1e3),
+            poll_ns=self._poll_min_ns,
             rt_priority=cfg.rt_priority,
         )
         self.netem = Netem(
-            cfg.network, epoch_ns=epoch_ns, schedule=self.scheduler.push, truth=self._truth, max_bytes=cfg.max_bytes
+            cfg.network,
+            epoch_ns=epoch_ns,
+            schedule=self.scheduler.push,
+            truth=self._truth,
+            max_bytes=cfg.max_bytes,
+            session=cfg.session,
         )
         self._subs: list[zenoh.Subscriber] = []
-        self._queues: list[tuple[Pair, Any]] = []  # (pair, the subscriber's FIFO handler)
+        self._queues: list[tuple[Pair, str, Any]] = []  # (pair, its key if exact else "", the subscriber's FIFO handler)
         self._books: deque[tuple[Copy, int]] = deque()  # released copies and their release times
 
     def start(self) -> None:
@@ -163,7 +173,7 @@ class _Proxy:
         for p in self.cfg.pairs:
             sub = self.session.declare_subscriber(p.source, FifoChannel(QUEUE_SAMPLES))
             self._subs.append(sub)
-            self._queues.append((p, sub.handler))
+            self._queues.append((p, "" if any(c in p.source for c in "*$") else p.source, sub.handler))
         self._truth_out.start()
         self.scheduler.start()
         self._queryable = self.session.declare_queryable(self.keys.netem_control, self._on_query)
@@ -176,9 +186,9 @@ class _Proxy:
         self.netem.abandoned(self.scheduler.stop(drain=drain))
         self.truth_flushed = self._truth_out.close(TRUTH_CLOSE_S)
 
-    def _truth(self, record: dict[str, Any]) -> None:
+    def _truth(self, record: TruthRecord) -> None:
         self.truth_records += 1
-        self._truth_out.row(list(record.values()))  # in TRUTH_FIELDS order (netem.core._record)
+        self._truth_out.row(record)  # a tuple in TRUTH_FIELDS order
 
     def _release(self, batch: list[Copy]) -> None:
         """Hand every due copy to Zenoh; the books (truth, histograms) wait for ``_poll``.
@@ -202,7 +212,7 @@ class _Proxy:
             released(*books.popleft())
         while True:
             took = False
-            for pair, queue in self._queues:
+            for pair, key, queue in self._queues:
                 if now() >= deadline_ns:
                     return True
                 try:
@@ -213,19 +223,28 @@ class _Proxy:
                     continue
                 took = True
                 try:
-                    if sample.kind == zenoh.SampleKind.PUT:
-                        arrive(pair, str(sample.key_expr), sample.payload.to_bytes(), self._arrival_ns(sample))
+                    if sample.kind == _PUT:
+                        arrive(pair, key or str(sample.key_expr), sample.payload.to_bytes(), self._arrival_ns(sample))
                 except Exception as exc:  # never let one packet take the proxy down: count and report once per kind
                     self._error(exc)
             if not took:
+                self._adapt_poll()
                 return False
+
+    def _adapt_poll(self) -> None:
+        """Look for arrivals every half of the shortest recent lead (due − arrival), within the bounds: a packet
+        taken by then is still ahead of its due time, and every look costs a wake-up (the lead is unknown
+        before the first delivery: the shortest interval)."""
+        lead = self.netem.min_lead_ns()
+        interval = self._poll_min_ns if lead is None else lead // 2
+        self.scheduler.poll_ns = min(self._poll_max_ns, max(self._poll_min_ns, interval))
 
     def _arrival_ns(self, sample: zenoh.Sample) -> int:
         """Zenoh's ingress timestamp moved onto our clock (it is the wall clock: the current
         wall − monotonic offset maps it, so a clock step cannot shift it); now if it has none."""
         now = self.now()
         ts = sample.timestamp
-        if ts is not None and str(ts.get_id()) == self._zid:
+        if ts is not None and ts.get_id() == self._zid:
             t = ts.get_time_as_ntp64().as_nanos() - (time.time_ns() - now)
             if now - MAX_QUEUED_NS < t <= now:
                 return t

@@ -14,7 +14,7 @@ from pathlib import Path
 from wavetele.kit.lazy import LazyCommand
 from wavetele.kit.zenoh_args import add_zenoh_args
 
-__all__ = ["POLL_US", "SPIN_US", "SWITCH_INTERVAL_US", "register"]
+__all__ = ["POLL_MIN_US", "POLL_US", "SPIN_US", "SWITCH_INTERVAL_US", "register"]
 
 # The release thread is the only busy Python thread; the once-a-second report and the control
 # queryable can hold the GIL against it for this long at a time (Python's default: 5 ms).
@@ -22,7 +22,11 @@ SWITCH_INTERVAL_US = 100.0
 # no spinning by default: a 300 µs spin before each release cost about half a core on two cores (NOTES,
 # issue 13), starving the recorder; the release thread sleeps to each due time on CLOCK_MONOTONIC instead
 SPIN_US = 0.0
-POLL_US = 500.0  # a due time is computed from Zenoh's ingress stamp, so taking arrivals later only costs when due < poll
+# arrivals are taken every half of the shortest lead (due − arrival) of the last packets, within these bounds: a due
+# time is computed from Zenoh's ingress stamp, so taking a packet later costs nothing unless its due time has passed;
+# measured (2026-12-21, paper-fig9): a fixed 500 µs cost netem 0.37–0.48 cores, 2 ms 0.28–0.31
+POLL_MIN_US = 200.0
+POLL_US = 2000.0
 
 
 def register(sub) -> None:
@@ -75,7 +79,8 @@ def register(sub) -> None:
         type=float,
         default=POLL_US,
         metavar="US",
-        help=f"take arrivals from Zenoh at least this often (default: {POLL_US:g})",
+        help=f"take arrivals from Zenoh at least this often (default: {POLL_US:g}); more often when packets are due "
+        f"sooner: every half of the shortest lead (due − arrival) among the last packets, down to {POLL_MIN_US:g}",
     )
     p.add_argument(
         "--switch-interval-us",

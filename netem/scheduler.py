@@ -5,7 +5,8 @@ cut from 50 µs to 1 ns): the earliest due time, or the next poll. It used to sp
 300 µs before each release, which on two cores cost about half a core and starved the recorder
 and Zenoh's threads; ``spin_ns`` (default 0) keeps that available for a quiet host. Handing the
 GIL back and forth with other busy threads cost milliseconds in our measurements, so this thread
-also does the arrivals' work: between releases it calls ``poll()`` at least every ``poll_ns``,
+also does the arrivals' work: between releases it calls ``poll()`` at least every ``poll_ns`` (which
+its owner may change at any time),
 and the proxy's ``poll`` takes packets from Zenoh's own queues (no Python callback threads).
 
 Clock: ``time.monotonic_ns()`` shifted once, at start, onto ``time.time_ns()``. It reads as
@@ -73,7 +74,7 @@ class ReleaseScheduler(Generic[T]):
         self._sleep_until = sleep_until or self._shifted_sleep(now_ns)
         self._poll = poll
         self._spin_ns = spin_ns
-        self._poll_ns = poll_ns
+        self.poll_ns = poll_ns  # read every round: the owner may adapt it
         self._rt_priority = rt_priority
         self.rt_error = ""  # why SCHED_FIFO was refused, if it was
         self._heap: list[tuple[int, int, T]] = []
@@ -127,7 +128,7 @@ class ReleaseScheduler(Generic[T]):
         if self._rt_priority:
             self.rt_error = make_realtime(self._rt_priority)
         self._started.set()
-        heap, lock, now, spin, poll_ns, poll = self._heap, self._lock, self._now, self._spin_ns, self._poll_ns, self._poll
+        heap, lock, now, spin, poll = self._heap, self._lock, self._now, self._spin_ns, self._poll
         stopping = False
         while True:
             t = now()
@@ -141,6 +142,7 @@ class ReleaseScheduler(Generic[T]):
                         batch.append(heapq.heappop(heap)[2])
                 self._release(batch)
                 continue
+            poll_ns = self.poll_ns
             deadline = heap[0][0] - spin if heap else t + poll_ns
             if poll(deadline):
                 continue

@@ -14,6 +14,7 @@ from wavetele.common.config import ConfigError, load, to_dict
 from wavetele.common.histogram import Histogram
 from wavetele.common.keys import SessionKeys
 from wavetele.common.network import LinkModel, NetworkConfig
+from wavetele.common.packets import M2S, S2M, WavePacket, encode
 from wavetele.netem.control import apply_update, merge
 from wavetele.netem.core import Netem, Pair, payload_seq
 from wavetele.netem.proxy import default_pairs, proxy_config
@@ -117,7 +118,11 @@ def drive(
     records: list[dict] = []
     pending: list = []
     netem = Netem(
-        net, epoch_ns=EPOCH, schedule=lambda due, c: pending.append((due, c)), truth=records.append, max_bytes=max_bytes
+        net,
+        epoch_ns=EPOCH,
+        schedule=lambda due, c: pending.append((due, c)),
+        truth=lambda r: records.append(r._asdict()),
+        max_bytes=max_bytes,
     )
     for i, (t, payload) in enumerate(zip(arrivals_ns, payloads, strict=True)):
         if reconfigure_at and i == reconfigure_at[0]:
@@ -191,6 +196,41 @@ def test_payload_seq_reads_only_an_integer_seq_of_a_map():
     assert payload_seq(msgpack.packb({"seq": 42, "w": [1.0]})) == 42
     for payload in (b"", b"\xc1", msgpack.packb([1]), msgpack.packb({"seq": 1.0}), msgpack.packb({"seq": True}), b"\x81"):
         assert payload_seq(payload) is None
+
+
+def test_wave_packets_seq_comes_from_their_fixed_layout_as_from_a_decode():
+    """netem reads a wave packet's seq from its fixed bytes (no msgpack decode): the number a decode gives;
+    another session's packet, or one in the other direction's layout, is decoded instead."""
+    copies: list = []
+    netem = Netem(NetworkConfig(seed=1), epoch_ns=EPOCH, schedule=lambda due, c: copies.append(c), truth=print, session="s1")
+    cases = [(FWD, M2S, "s1"), (BWD, S2M, "s1"), (FWD, M2S, "other"), (BWD, M2S, "s1")]
+    for i, (pair, code, session) in enumerate(cases):
+        netem.arrive(pair, "k", encode(WavePacket(session, code, 9, 1000 + i, i, EPOCH + i, 0.5, 0.5)), EPOCH + i * 10**6)
+    assert [c.seq for c in copies] == [1000, 1001, 1002, 1003]
+
+
+def test_min_lead_follows_the_shortest_due_minus_arrival_of_the_recent_copies():
+    """The proxy looks for arrivals every half of this lead: it must see a delay drop within two windows."""
+    from wavetele.netem.core import LEAD_WINDOW
+
+    def net(delay_s: float) -> NetworkConfig:
+        return load(NetworkConfig, {"seed": 1, "forward": {"delay": {"kind": "constant", "value_s": delay_s}}})
+
+    netem = Netem(net(0.5), epoch_ns=EPOCH, schedule=lambda due, c: None, truth=lambda r: None)
+    assert netem.min_lead_ns() is None
+    t = EPOCH
+    for _ in range(10):
+        t += 10**6
+        netem.arrive(FWD, "k", b"x", t)
+    assert netem.min_lead_ns() == 500_000_000
+    netem.reconfigure(net(0.004))
+    t += 10**9  # past the copies in flight, which a FIFO link would not let it overtake
+    netem.arrive(FWD, "k", b"x", t)
+    assert netem.min_lead_ns() == 4_000_000
+    netem.reconfigure(net(0.5))
+    for i in range(2 * LEAD_WINDOW):
+        netem.arrive(FWD, "k", b"x", t + (1 + i) * 10**6)
+    assert netem.min_lead_ns() == 500_000_000  # the short lead has aged out
 
 
 # --- scheduler ---------------------------------------------------------------------------------

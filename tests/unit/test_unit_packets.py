@@ -17,8 +17,11 @@ from wavetele.common.packets import (
     S2M,
     SequenceGate,
     WavePacket,
+    _decode_map,
     decode,
     encode,
+    layout,
+    layout_seq,
 )
 
 FAST = settings(max_examples=300, deadline=None)
@@ -95,6 +98,49 @@ def test_round_trip(dof, inc, seq, tick, send, flags, ws, energies):
     else:
         np.testing.assert_array_equal(q.w, w)
         np.testing.assert_array_equal(q.W, W)
+
+
+# --- the fixed layout -----------------------------------------------------------------------
+
+
+@FAST
+@given(
+    dof=st.integers(1, 16),
+    seq=u64,
+    ws=st.lists(finite, min_size=32, max_size=32),
+    at=st.integers(0, 10_000),
+    byte=st.integers(0, 255),
+)
+def test_fixed_layout_decodes_exactly_as_the_strict_map_decoder_even_when_damaged(dof, seq, ws, at, byte):
+    """The struct fast path is an optimisation only: on our bytes, and on our bytes with any one byte changed
+    (a key, a type marker, the session, a value), its verdict and packet are the map decoder's."""
+    w = ws[0] if dof == 1 else np.array(ws[:dof])
+    W = ws[16] if dof == 1 else np.array(ws[16 : 16 + dof])
+    data = encode(packet(dof, seq=seq, w=w, W=W))
+    assert len(data) == layout(SESSION, M2S, dof).size
+    damaged = bytearray(data)
+    damaged[at % len(data)] = byte
+    for d in (data, bytes(damaged)):
+        fast, strict = dec(d, dof), _decode_map(d, session=SESSION, direction=M2S, dof=dof)
+        assert fast.reason == strict.reason
+        if fast.packet is not None:
+            assert repr(fast.packet) == repr(strict.packet)  # arrays compared by value, NaN-free here
+
+
+def test_fixed_layout_is_plain_msgpack_with_the_wire_tables_fields():
+    m = as_map(packet(3))
+    assert list(m) == ["v", "sid", "dir", "inc", "seq", "tick", "t", "w", "W", "ew", "ei", "eo", "f"]
+    assert m["seq"] == 42 and m["sid"] == SESSION and m["w"] == [-1.0, 0.0, 1.0]
+
+
+def test_a_relay_reads_seq_from_the_fixed_layout_only():
+    for dof in (1, 7, 16):
+        data = encode(packet(dof, seq=2**40 + 3))
+        assert layout_seq(data, SESSION, M2S) == 2**40 + 3
+        assert layout_seq(data, SESSION, S2M) is None  # another stream's layout
+        assert layout_seq(data, "sess-2", M2S) is None
+        assert layout_seq(data[:-1], SESSION, M2S) is None
+    assert layout_seq(msgpack.packb({"seq": 5}), SESSION, M2S) is None  # any other map: decoded by the relay
 
 
 # --- never raises ---------------------------------------------------------------------------

@@ -45,7 +45,7 @@ __all__ = ["ROLE_KEYS", "SynthSample", "digest", "synthetic_samples", "synthetic
 
 HOP_NS = 150_000  # one Zenoh hop on 127.0.0.1 (median measured about 133 µs)
 NETEM_LATENESS_NS = 40_000  # how late netem's release thread typically runs
-BATCH_TICKS = 10  # a batch every 10 ms, as the processes' outboxes publish them
+BATCH_TICKS = 20  # a batch every 20 ms, as the processes' outboxes publish them
 ROLE_KEYS = {
     "master": ("state/master", "meta/master"),
     "slave": ("state/slave", "meta/slave"),

@@ -21,7 +21,11 @@ from typing import Any
 
 from wavetele.common.batch import pack_batch
 
-__all__ = ["BatchOutbox"]
+__all__ = ["PERIOD_S", "BatchOutbox"]
+
+# a batch per stream every 20 ms: 50 messages a second each. Measured side by side (2026-12-21, paper-fig9, 20 s):
+# at 25 ms instead of 10 ms the recorder took 0.05 cores instead of 0.07 and the stations about 0.01 less each
+PERIOD_S = 0.02
 
 
 class BatchOutbox:
@@ -32,7 +36,7 @@ class BatchOutbox:
         put: Callable[[bytes], object],
         names: tuple[str, ...],
         *,
-        period_s: float = 0.01,
+        period_s: float = PERIOD_S,
         max_records: int = 60_000,
         with_sent: bool = False,
         name: str = "outbox",

@@ -36,7 +36,7 @@ from zenoh.handlers import FifoChannel, RingChannel
 from wavetele import __version__
 from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
-from wavetele.common.packets import decode, encode
+from wavetele.common.packets import layout
 from wavetele.common.scenario import Scenario, scenario_from_args, scenario_path
 from wavetele.common.station import Station, expand_fields
 from wavetele.common.telemetry import telemetry_names
@@ -119,6 +119,8 @@ class PeerWatch:
 
     def __init__(self, session: zenoh.Session, keys: SessionKeys, peer_role: str, timeout_s: float, *, via_netem: bool):
         self.timeout_ns = round(timeout_s * 1e9)
+        self._look_ns = self.timeout_ns // 10
+        self._next_look_ns = 0
         self.present = False
         self.netem_present = not via_netem
         self.last_state_ns = 0
@@ -135,11 +137,14 @@ class PeerWatch:
         self.netem_present = sample.kind == zenoh.SampleKind.PUT
 
     def alive(self) -> bool:
-        """Called once a tick: the peer's messages wait in one-slot rings, so no Python runs per sample."""
+        """Called once a tick: the peer's messages wait in one-slot rings, so no Python runs per sample; the
+        rings are looked at ten times per timeout (each look is two calls into Zenoh, ~4 µs of a cold tick)."""
         now = time.monotonic_ns()
-        for sub in self._heard:
-            if sub.handler.try_recv() is not None:
-                self.last_state_ns = now
+        if now >= self._next_look_ns:
+            self._next_look_ns = now + self._look_ns
+            for sub in self._heard:
+                if sub.handler.try_recv() is not None:
+                    self.last_state_ns = now
         return self.present and self.netem_present and now - self.last_state_ns < self.timeout_ns
 
 
@@ -183,9 +188,12 @@ class StationLoop:
         self.cfg, self.role, self.station, self.inbox, self.peer, self.sync = cfg, role, station, inbox, peer, sync
         self.wave_put, self.status_put, self.meta_put = pubs["wave"].put, pubs["status"].put, pubs["meta"].put
         self.outbox, self.clock, self.say = outbox, clock, say
+        self.decode = layout(cfg.session, role.direction_in, station.dof).decode
+        self.encode = layout(cfg.session, station.direction_out, station.dof).encode
         self.t0_ns, self.period_ns = t0_ns, period_ns
         self.drops: dict[str, int] = {}
-        self.rejected = 0
+        self.rejected = 0  # dropped by the decoder
+        self.decoded = 0  # handed to the station, whose gate may still drop them
         self.offset: int | None = None
         self.alive: bool | None = None
         self.last_body_ns = 0
@@ -200,10 +208,10 @@ class StationLoop:
 
     def tick(self, k: int, now: int) -> None:
         started = time.perf_counter_ns()
-        cfg, station = self.cfg, self.station
+        cfg, station, decode = self.cfg, self.station, self.decode
         packets, rx = [], []
         while (sample := self.inbox.try_recv()) is not None:
-            res = decode(sample.payload.to_bytes(), session=cfg.session, direction=self.role.direction_in, dof=station.dof)
+            res = decode(sample.payload.to_bytes())
             if res.packet is None:
                 self.drops[res.reason] = self.drops.get(res.reason, 0) + 1
                 self.rejected += 1
@@ -211,6 +219,7 @@ class StationLoop:
             else:
                 packets.append(res.packet)
                 rx.append(now)
+                self.decoded += 1
         est = self.sync.estimate
         if est is not None and est.offset_ns != self.offset:
             self.offset = est.offset_ns
@@ -220,12 +229,13 @@ class StationLoop:
             self.alive = alive
             self.say(f"peer {self.role.peer} {'present' if alive else 'lost'} at tick {k}")
         pkt = station.step(k, packets, rx_ns=rx, send_ns=self.clock.now_ns(), peer_alive=alive)
-        data = encode(pkt)
+        data = self.encode(pkt)
         self.wave_put(data)
         outbox = self.outbox
         outbox.sent(data)
         row = None
         if k % cfg.telemetry_every == 0:
+            admitted = station.port.gate.counts  # the gate's verdicts: accepted ones are "newest" or "late"
             row = (
                 k,
                 now,
@@ -233,7 +243,7 @@ class StationLoop:
                 self.last_body_ns / 1e3,
                 len(packets),
                 int(alive),
-                self.rejected + _gate_rejects(station.port.gate.counts),
+                self.rejected + self.decoded - admitted.get("newest", 0) - admitted.get("late", 0),
                 self.offset or 0,
                 *station.telemetry(),
             )
@@ -337,7 +347,3 @@ def run_station(cfg: StationProcessConfig, zconf: zenoh.Config) -> int:
             file=sys.stderr,
         )
     return 0
-
-
-def _gate_rejects(counts: dict[str, int]) -> int:
-    return sum(n for reason, n in counts.items() if reason not in ("newest", "late"))
