@@ -13,27 +13,57 @@ from pathlib import Path
 
 from mcap.well_known import MessageEncoding
 
-from wavetele.analysis.foxglove import json_value, schema_for
+from wavetele.analysis.foxglove import LOG_SCHEMA, json_value, log_record, schema_for
+from wavetele.analysis.foxglove_layout import layout
+from wavetele.analysis.foxglove_rules import foxglove_schema_errors
 from wavetele.common.config import ConfigError
+from wavetele.common.keys import session_of, suffix_of
 from wavetele.common.packets import WavePacket
 from wavetele.kit.progress import Progress
 from wavetele.recording.layout import ChannelSpec, McapSink, kind_of
 from wavetele.recording.mcap_file import RecordingError
 from wavetele.recording.reader import Recording
 
-__all__ = ["ExportResult", "export_foxglove"]
+__all__ = ["ExportResult", "export_foxglove", "layout_for"]
 
 
 @dataclass
 class ExportResult:
     written: Counter = field(default_factory=Counter)  # per output topic
     skipped: Counter = field(default_factory=Counter)  # per input topic: payloads not of their kind
+    schemas: dict[str, dict] = field(default_factory=dict)  # output topic → its JSON schema
 
 
-def _spec(topic: str, first: bytes) -> ChannelSpec:
-    kind = kind_of(topic.lstrip("/"))
-    schema = schema_for(kind, json.loads(first), topic.rsplit("/", 1)[-1])
-    return ChannelSpec(MessageEncoding.JSON, schema["title"], schema)
+def _schema_name(kind: str, topic: str) -> str:
+    """What makes a schema title unique: the role of state and meta, the key below the session otherwise."""
+    rest = suffix_of(topic.lstrip("/"))
+    return rest.split("/", 1)[-1] if kind in ("state", "meta") else rest if kind == "other" else ""
+
+
+def _log_topic(topic: str) -> str:
+    """Where an alive channel's changes go as ``foxglove.Log``: ``/wavetele/<session>/log/alive``."""
+    session = session_of(topic)
+    return f"/wavetele/{session}/log/alive" if session else "/log/alive"
+
+
+class _Specs:
+    """The channel spec of each exported topic, refusing a schema Foxglove's parser would reject."""
+
+    def __init__(self, result: ExportResult):
+        self.result = result
+        self.log_topics: set[str] = set()
+
+    def __call__(self, topic: str, first: bytes) -> ChannelSpec:
+        if topic in self.log_topics:
+            schema = LOG_SCHEMA
+        else:
+            kind = kind_of(topic.lstrip("/"))
+            schema = schema_for(kind, json.loads(first), _schema_name(kind, topic))
+        errors = foxglove_schema_errors(schema, schema["title"])
+        if errors:  # the schemas are built to the rules: this is a bug here, not a bad input
+            raise AssertionError(f"{topic}: schema Foxglove would reject: {'; '.join(errors)}")
+        self.result.schemas[topic] = schema
+        return ChannelSpec(MessageEncoding.JSON, schema["title"], schema)
 
 
 def export_foxglove(
@@ -50,7 +80,8 @@ def export_foxglove(
     if dst.exists() and dst.resolve() == rec.path.resolve():
         raise ConfigError("-o", str(dst), "must differ from the input file")
     result = ExportResult()
-    sink = McapSink.create(dst, spec=_spec)
+    specs = _Specs(result)
+    sink = McapSink.create(dst, spec=specs)
     total = max(1, rec.message_count)
     for i, m in enumerate(rec.messages(keys, exclude=exclude or ())):
         if (m.kind == "wave" and not isinstance(m.value, WavePacket)) or isinstance(m.value, bytes):
@@ -58,6 +89,12 @@ def export_foxglove(
             continue
         data = json.dumps(json_value(m.kind, m.value), separators=(",", ":"), allow_nan=False).encode()
         sink.write("/" + m.topic, m.log_ns, data, m.publish_ns, m.sequence)
+        if m.kind == "alive" and isinstance(m.value, dict):
+            role = m.topic.rsplit("/", 1)[-1]
+            text = f"{role} is {'alive' if m.value.get('alive') else 'gone'} (liveliness)"
+            log_topic = _log_topic(m.topic)
+            specs.log_topics.add(log_topic)
+            sink.write(log_topic, m.log_ns, json.dumps(log_record(m.log_ns, "info", text, role)).encode(), m.log_ns)
         if progress is not None and not i % 5000:
             progress(i / total)
     for name, values in rec.metadata.items():
@@ -67,6 +104,15 @@ def export_foxglove(
     result.written.update(sink.counts)
     sink.finish()
     return result
+
+
+def layout_for(result: ExportResult) -> dict:
+    """The Foxglove layout of an exported recording (its first session with station state)."""
+    states = {t: s for t, s in result.schemas.items() if kind_of(t.lstrip("/")) == "state"}
+    sessions = [session_of(t) for t in states] or [session_of(t) for t in result.schemas]
+    session = next((s for s in sessions if s), "")
+    props = {t.rsplit("/", 1)[-1]: s["properties"] for t, s in states.items() if session_of(t) == session}
+    return layout(session, props)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -80,6 +126,8 @@ def main(args: argparse.Namespace) -> int:
         out.unlink(missing_ok=True)
         raise
     progress.done()
+    if args.layout:
+        args.layout.write_text(json.dumps(layout_for(result), indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
     skipped = f"; left out {sum(result.skipped.values())} invalid payloads ({dict(result.skipped)})" if result.skipped else ""
     print(f"export: wrote {sum(result.written.values())} JSON messages on {len(result.written)} channels to {out}{skipped}")
     return 0

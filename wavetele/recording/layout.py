@@ -144,7 +144,7 @@ class McapSink:
     counts: dict[str, int] = field(default_factory=dict)
     _writer: ChunkedWriter = field(init=False, repr=False)
     _channels: dict[str, int] = field(default_factory=dict, repr=False)
-    _schemas: dict[str, int] = field(default_factory=dict, repr=False)
+    _schemas: dict[tuple[str, bytes], int] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         self._writer = ChunkedWriter(self.output, chunk_size=self.chunk_size, library=LIBRARY)
@@ -159,11 +159,11 @@ class McapSink:
             spec = self.spec(topic, first_payload)
             schema_id = 0
             if spec.schema is not None:
-                schema_id = self._schemas.get(spec.schema_name, 0)
+                data = json.dumps(spec.schema, separators=(",", ":")).encode()
+                schema_id = self._schemas.get((spec.schema_name, data), 0)  # one record per distinct schema, not per name
                 if not schema_id:
-                    data = json.dumps(spec.schema, separators=(",", ":")).encode()
                     schema_id = self._writer.register_schema(spec.schema_name, SchemaEncoding.JSONSchema, data)
-                    self._schemas[spec.schema_name] = schema_id
+                    self._schemas[spec.schema_name, data] = schema_id
             cid = self._channels[topic] = self._writer.register_channel(topic, spec.encoding, schema_id)
             self.counts[topic] = 0
         return cid
