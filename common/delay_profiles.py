@@ -17,7 +17,7 @@ from typing import Literal
 
 import numpy as np
 from wavetele.common.config import ConfigError, param
-from wavetele.common.csvseries import read_series
+from wavetele.common.traces import add_gaps, read_trace
 
 DelayFn = Callable[[float], float]
 
@@ -358,21 +358,46 @@ class DelayTrace:
 
 
 def load_trace(
-    path: str | Path, *, column: str = "delay", split: float = 0.5, interval_s: float = 1.0, scale: float = 1.0
+    path: str | Path,
+    *,
+    column: str = "delay",
+    split: float = 0.5,
+    interval_s: float = 1.0,
+    scale: float = 1.0,
+    format: str = "auto",
+    time_column: str = "",
+    time_unit: str = "s",
+    value_column: str = "",
+    value_unit: str = "s",
+    max_gap_s: float = 0.0,
 ) -> DelayTrace:
     """Read a delay trace; bad lines raise :class:`ConfigError` naming the file and line.
 
-    Formats (see :func:`common.csvseries.read_series`): ``time_s,value`` CSV, or one value per
-    line (a ping log such as iproute2's ``experimental.dat``) spaced ``interval_s`` apart.
+    Layouts (see :mod:`common.traces`): a CSV whose header names ``time_column`` (s, ms, µs, ns or
+    ISO-8601) and ``value_column`` (in ``value_unit``), a ``ping -D`` log, ``time_s,value`` CSV, or one
+    value per line (a ping log such as iproute2's ``experimental.dat``) spaced ``interval_s`` apart.
     ``column`` says whether values are one-way ``delay`` or ``rtt`` (one-way = ``split``·RTT);
-    ``scale`` converts units (0.001 for milliseconds). ``lost``/``nan``/empty marks a loss.
+    ``scale`` multiplies the values further. ``lost``/``nan``/empty marks a loss, and so does a
+    silence longer than ``max_gap_s`` (if > 0).
     """
     if column not in ("delay", "rtt"):
         raise ConfigError(str(path), "column", f"{column!r} is not allowed; choose 'delay' or 'rtt'")
-    times, values, lost = read_series(path, interval_s=interval_s, scale=scale)
+    times, values, lost = read_trace(
+        path,
+        fmt=format,
+        time_column=time_column,
+        time_unit=time_unit,
+        value_column=value_column,
+        value_unit=value_unit,
+        interval_s=interval_s,
+        column=column,
+    )
+    if scale != 1.0:
+        values = values * scale
     bad = np.flatnonzero(~lost & (values < 0))
     if bad.size:
         raise ConfigError(str(path), f"sample {bad[0] + 1}", f"delay {values[bad[0]]} is negative")
+    times, values, lost = add_gaps(times, values, lost, max_gap_s)
     if column == "rtt":
         values = values * split
     return DelayTrace(times, values, lost, str(path))
@@ -383,21 +408,58 @@ class Trace:
     """Replays a measured delay trace file (see :func:`load_trace`), looping past its end."""
 
     kind: Literal["trace"] = "trace"
-    path: str = param("", "Trace file (CSV 'time_s,value' or one value per line).")
+    path: str = param("", "Trace file: CSV with named columns, a 'ping -D' log, CSV 'time_s,value' or one value per line.")
     column: Literal["delay", "rtt"] = param("delay", "Whether values are one-way delays or round-trip times.")
     split: float = param(0.5, "Share of an RTT that is this direction's one-way delay.", gt=0.0, lt=1.0)
     interval_s: float = param(1.0, "Sample spacing when the file has no time column.", unit="s", gt=0.0)
-    scale: float = param(1.0, "Factor from file units to seconds (0.001 for ms).", gt=0.0)
+    scale: float = param(1.0, "Extra factor on the values (the old way to give units: 0.001 for ms; prefer value_unit).", gt=0.0)
+    format: Literal["auto", "ping", "csv-named", "values"] = param(
+        "auto",
+        "File layout: auto (a 'ping -D' log if it looks like one, named columns if value_column is set, else time_s,value "
+        "or one value per line), or one of them forced.",
+    )
+    time_column: str = param("", "Header name of the time column of a CSV (empty: rows are interval_s apart).")
+    time_unit: Literal["s", "ms", "us", "µs", "ns", "iso8601"] = param(
+        "s", "Unit of the time column: s, ms, us (µs), ns, or iso8601 stamps; named-column times start at 0."
+    )
+    value_column: str = param("", "Header name of the delay or RTT column of a CSV; other columns are ignored.")
+    value_unit: Literal["s", "ms", "us", "µs"] = param("s", "Unit of the values: s, ms or us (µs).")
+    max_gap_s: float = param(
+        0.0,
+        "A silence between samples longer than this counts as lost (packets in it lost if trace_loss); 0 = never.",
+        unit="s",
+        ge=0.0,
+    )
     _loaded: list = field(default_factory=list, compare=False, repr=False, init=False)
 
     def __post_init__(self) -> None:
         if not self.path:
             raise ValueError("path must name a trace file")
+        if self.time_column and not self.value_column:
+            raise ValueError("time_column is set: name the value_column too")
+        if self.time_unit == "iso8601" and not self.time_column:
+            raise ValueError("time_unit = 'iso8601' needs a time_column")
+        if self.format == "csv-named" and not self.value_column:
+            raise ValueError("format = 'csv-named' needs value_column")
+        if self.scale != 1.0 and self.value_unit != "s":
+            raise ValueError("set value_unit or scale, not both")
 
     def trace(self) -> DelayTrace:
         if not self._loaded:
             self._loaded.append(
-                load_trace(self.path, column=self.column, split=self.split, interval_s=self.interval_s, scale=self.scale)
+                load_trace(
+                    self.path,
+                    column=self.column,
+                    split=self.split,
+                    interval_s=self.interval_s,
+                    scale=self.scale,
+                    format=self.format,
+                    time_column=self.time_column,
+                    time_unit=self.time_unit,
+                    value_column=self.value_column,
+                    value_unit=self.value_unit,
+                    max_gap_s=self.max_gap_s,
+                )
             )
         return self._loaded[0]
 

@@ -316,3 +316,19 @@ def test_bench_helper_returns_a_cost():
     for cfg in BENCH_CONFIGS.values():
         cost = admit_cost_us(cfg, n=200)
         assert math.isfinite(cost) and cost > 0
+
+
+def test_netem_replays_a_ping_log_with_its_lost_pings(run_link, tmp_path):
+    # netem's link model reads traces through the same Trace: a lost icmp_seq loses the packets sent then
+    path = tmp_path / "ping.txt"
+    path.write_text(
+        "[100.100] 64 bytes from h: icmp_seq=1 ttl=1 time=100 ms\n"
+        "[100.350] 64 bytes from h: icmp_seq=2 ttl=1 time=100 ms\n"
+        "[100.600] no answer yet for icmp_seq=3\n"
+        "[100.850] 64 bytes from h: icmp_seq=4 ttl=1 time=100 ms\n",
+        encoding="utf-8",
+    )
+    run = run_link(LinkConfig(delay=Trace(path=str(path), column="rtt")), 1000)
+    lost = (run.arrivals >= 0.5) & (run.arrivals < 0.75)  # seq 3 sent at 0.5 s (between seq 2 and 4)
+    assert (run.fates()[lost] == "trace-loss").all() and (run.fates()[~lost] == "delivered").all()
+    assert run.planned()[0] == pytest.approx(0.05)
