@@ -8,26 +8,67 @@ Variants (e.g. delay profiles) are unions of dataclasses told apart by their ``k
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import tomllib
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, Literal, TypeVar, get_args, get_origin
 
 T = TypeVar("T")
 
-__all__ = ["ConfigError", "load", "load_toml", "param", "read_toml", "reference_rows", "replace_path", "set_dotted", "to_dict"]
+__all__ = [
+    "ConfigError",
+    "ConfigErrors",
+    "did_you_mean",
+    "load",
+    "load_toml",
+    "param",
+    "read_toml",
+    "reference_rows",
+    "replace_path",
+    "set_dotted",
+    "to_dict",
+]
 
 
 class ConfigError(ValueError):
-    """A configuration value is missing, unknown, of the wrong type or out of range."""
+    """A configuration value is missing, unknown, of the wrong type or out of range (``line``: where in the file, if known)."""
 
-    def __init__(self, source: str, where: str, message: str):
+    def __init__(self, source: str, where: str, message: str, line: int | None = None):
         self.source = source
         self.where = where
-        super().__init__(f"{source}: {where}: {message}" if where else f"{source}: {message}")
+        self.message = message
+        self.line = line
+        at = f"{source}:{line}" if line else source
+        super().__init__(f"{at}: {where}: {message}" if where else f"{at}: {message}")
+
+    def at_line(self, line: int | None) -> ConfigError:
+        """The same error placed at ``line`` of its file."""
+        return ConfigError(self.source, self.where, self.message, line)
+
+
+class ConfigErrors(ConfigError):
+    """Every error found in one pass over a configuration (a single one reads as that error)."""
+
+    def __init__(self, errors: list[ConfigError]):
+        self.errors = errors
+        first = errors[0]
+        super().__init__(first.source, first.where, first.message, first.line)
+        if len(errors) > 1:
+            self.args = (f"{len(errors)} errors in {first.source}:\n" + "\n".join(f"  {e}" for e in errors),)
+
+
+def did_you_mean(word: object, choices: Iterable[object]) -> str:
+    """``"; did you mean 'x'?"`` for the closest of ``choices`` (strings compared), else ``""``."""
+    names = [str(c) for c in choices]
+    near = difflib.get_close_matches(str(word), names, n=1, cutoff=0.6)
+    return f"; did you mean {near[0]!r}?" if near else ""
+
+
+_INVALID = object()  # a value whose errors were collected
 
 
 def param(
@@ -74,38 +115,66 @@ def load_toml(cls: type[T], path: str | Path, table: str | None = None) -> T:
 
 
 def load(cls: type[T], data: Mapping[str, Any], *, source: str = "<config>", prefix: str = "") -> T:
-    """Build ``cls`` from a mapping, naming the key, the value and what is allowed on error."""
-    return _load_dataclass(cls, data, source, prefix)
+    """Build ``cls`` from a mapping, naming the key, the value and what is allowed on error.
+
+    Every error is found in one pass: a :class:`ConfigErrors` lists them all (cross-field
+    checks of a table run only once its own keys are valid).
+    """
+    errors: list[ConfigError] = []
+    out = _load_dataclass(cls, data, source, prefix, errors)
+    if errors:
+        raise ConfigErrors(errors)
+    return out
 
 
 def _where(prefix: str, key: str) -> str:
     return f"{prefix}.{key}" if prefix else key
 
 
-def _load_dataclass(cls: Any, data: Any, source: str, prefix: str) -> Any:
+def _load_dataclass(cls: Any, data: Any, source: str, prefix: str, errors: list[ConfigError] | None = None) -> Any:
+    if errors is None:  # a caller outside a pass (tests, unions): fail at the first error
+        found: list[ConfigError] = []
+        out = _load_dataclass(cls, data, source, prefix, found)
+        if found:
+            raise ConfigErrors(found)
+        return out
     if not isinstance(data, Mapping):
-        raise ConfigError(source, prefix or "(top level)", f"expected a table, got {data!r}")
+        errors.append(ConfigError(source, prefix or "(top level)", f"expected a table, got {data!r}"))
+        return _INVALID
+    before = len(errors)
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        allowed = ", ".join(sorted(fields))
-        raise ConfigError(source, _where(prefix, unknown[0]), f"unknown key; allowed keys here: {allowed}")
+    allowed = ", ".join(sorted(fields))
+    for key in sorted(set(data) - set(fields), key=str):
+        hint = did_you_mean(key, fields)
+        shown = repr(data[key])
+        shown = shown if len(shown) <= 60 else shown[:57] + "..."
+        errors.append(ConfigError(source, _where(prefix, key), f"unknown key (= {shown}); allowed keys here: {allowed}{hint}"))
     values: dict[str, Any] = {}
     for name, f in fields.items():
         where = _where(prefix, name)
         if name not in data:
             if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-                raise ConfigError(source, where, "required key is missing")
+                errors.append(ConfigError(source, where, "required key is missing"))
             continue
-        values[name] = _convert(hints[name], data[name], source, where)
-        _check_bounds(f, values[name], source, where)
+        n = len(errors)
+        value = _convert(hints[name], data[name], source, where, errors)
+        if len(errors) == n and value is not _INVALID:
+            try:
+                _check_bounds(f, value, source, where)
+            except ConfigError as exc:
+                errors.append(exc)
+                continue
+            values[name] = value
+    if len(errors) > before:
+        return _INVALID
     try:
         return cls(**values)
-    except ConfigError:
-        raise
+    except ConfigError as exc:
+        errors.append(exc)
     except ValueError as exc:  # cross-field checks in __post_init__
-        raise ConfigError(source, prefix or "(top level)", str(exc)) from None
+        errors.append(ConfigError(source, prefix or "(top level)", str(exc)))
+    return _INVALID
 
 
 def _check_bounds(f: dataclasses.Field, value: Any, source: str, where: str) -> None:
@@ -159,7 +228,22 @@ def _kind_of(cls: Any) -> str | None:
     return None
 
 
-def _convert(tp: Any, value: Any, source: str, where: str) -> Any:
+def _convert(tp: Any, value: Any, source: str, where: str, errors: list[ConfigError] | None = None) -> Any:
+    """``value`` as ``tp``; an error goes to ``errors`` (the result is then :data:`_INVALID`), or is raised without it."""
+    if errors is None:
+        found: list[ConfigError] = []
+        out = _convert(tp, value, source, where, found)
+        if found:
+            raise ConfigErrors(found)
+        return out
+    try:
+        return _convert_one(tp, value, source, where, errors)
+    except ConfigError as exc:
+        errors.append(exc)
+        return _INVALID
+
+
+def _convert_one(tp: Any, value: Any, source: str, where: str, errors: list[ConfigError]) -> Any:
     origin = get_origin(tp)
     if tp is Any:
         return value
@@ -167,18 +251,18 @@ def _convert(tp: Any, value: Any, source: str, where: str) -> Any:
         allowed = get_args(tp)
         if value not in allowed:
             choices = ", ".join(repr(a) for a in allowed)
-            raise ConfigError(source, where, f"{value!r} is not allowed; choose one of {choices}")
+            raise ConfigError(source, where, f"{value!r} is not allowed; choose one of {choices}{did_you_mean(value, allowed)}")
         return value
     if origin in (types.UnionType, typing.Union):
-        return _convert_union(tp, value, source, where)
+        return _convert_union(tp, value, source, where, errors)
     if origin is tuple:
         if not isinstance(value, list | tuple):
             raise ConfigError(source, where, f"expected {_type_name(tp)}, got {value!r}")
-        args = get_args(tp)
-        inner = args[0]
-        return tuple(_convert(inner, v, source, f"{where}[{i}]") for i, v in enumerate(value))
+        inner = get_args(tp)[0]
+        items = tuple(_convert(inner, v, source, f"{where}[{i}]", errors) for i, v in enumerate(value))
+        return _INVALID if any(v is _INVALID for v in items) else items
     if dataclasses.is_dataclass(tp):
-        return _load_dataclass(tp, value, source, where)
+        return _load_dataclass(tp, value, source, where, errors)
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(source, where, f"expected true or false, got {value!r}")
@@ -204,7 +288,7 @@ def _convert(tp: Any, value: Any, source: str, where: str) -> Any:
     raise TypeError(f"config type {tp!r} at {where} is not supported")
 
 
-def _convert_union(tp: Any, value: Any, source: str, where: str) -> Any:
+def _convert_union(tp: Any, value: Any, source: str, where: str, errors: list[ConfigError]) -> Any:
     args = [a for a in get_args(tp) if a is not type(None)]
     if value is None and type(None) in get_args(tp):
         return None
@@ -214,14 +298,14 @@ def _convert_union(tp: Any, value: Any, source: str, where: str) -> Any:
         kind = value.get("kind")
         if kind not in by_kind:
             choices = ", ".join(repr(k) for k in by_kind)
-            raise ConfigError(source, f"{where}.kind", f"{kind!r} is not allowed; choose one of {choices}")
-        return _load_dataclass(by_kind[kind], value, source, where)
-    errors = []
+            hint = did_you_mean(kind, by_kind) if kind is not None else ""
+            raise ConfigError(source, f"{where}.kind", f"{kind!r} is not allowed; choose one of {choices}{hint}")
+        return _load_dataclass(by_kind[kind], value, source, where, errors)
     for a in args:
         try:
             return _convert(a, value, source, where)
-        except ConfigError as exc:
-            errors.append(exc)
+        except ConfigError:
+            continue
     raise ConfigError(source, where, f"expected {_type_name(tp)}, got {value!r}")
 
 

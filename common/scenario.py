@@ -14,13 +14,25 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from wavetele.common.config import ConfigError, load, param, parse_assignment, read_toml, reference_rows, replace_path, to_dict
+from wavetele.common.config import (
+    ConfigError,
+    ConfigErrors,
+    did_you_mean,
+    load,
+    param,
+    parse_assignment,
+    read_toml,
+    reference_rows,
+    replace_path,
+    to_dict,
+)
 from wavetele.common.identification import IdentificationConfig
 from wavetele.common.modes import MODES
 from wavetele.common.network.config import NetworkConfig
 from wavetele.common.plant import Environment, FreeSpace
 from wavetele.common.scheme_params import SchemeParams
 from wavetele.common.signals import Reference, SquareRef
+from wavetele.common.toml_lines import key_lines, place
 
 __all__ = [
     "MODES",
@@ -206,14 +218,31 @@ def load_scenario(path: str | Path) -> Scenario:
     """Load a scenario file, or a shipped scenario by name (e.g. ``paper-fig9``).
 
     Relative file paths in it (``path = …`` of traces, histograms, CSV references) are
-    relative to the scenario file; they are resolved before anything reads them.
+    relative to the scenario file; they are resolved before anything reads them. Every error
+    of the file is reported at once (:class:`ConfigErrors`), each with its line.
     """
     p = Path(path)
     if not p.exists() and not p.suffix and shipped_path(str(path)).exists():
         p = shipped_path(str(path))
+    if not p.exists():
+        _no_such_scenario(p)
     data = read_toml(p)
     _resolve_paths(data, p.resolve().parent)
-    return load(Scenario, data, source=str(p))
+    try:
+        return load(Scenario, data, source=str(p))
+    except ConfigErrors as exc:
+        lines = key_lines(p.read_text(encoding="utf-8"))
+        raise ConfigErrors([place(e, lines) for e in exc.errors]) from None
+
+
+def _no_such_scenario(p: Path) -> None:
+    """A missing file: for a bare name (or a file named like a shipped scenario), the shipped names and the nearest."""
+    names = shipped_scenarios()
+    hint = did_you_mean(p.stem, names)
+    if p.suffix and not hint:
+        raise ConfigError(str(p), "", "file not found")
+    what = "file not found" if p.suffix else "no such file, and no shipped scenario of that name"
+    raise ConfigError(str(p), "", f"{what}; shipped scenarios: {', '.join(names)}{hint}")
 
 
 def scenario_from_dict(data: dict, source: str = "<dict>") -> Scenario:

@@ -94,7 +94,7 @@ def test_unknown_key_in_every_table_is_exit_2_naming_it_and_the_allowed_keys(tmp
     path.write_text(dumps(data), encoding="utf-8")
     assert cli(["sim", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert str(path) in err and f"{where}: unknown key; allowed keys here:" in err, err
+    assert str(path) in err and f"{where}: unknown key (= 1); allowed keys here:" in err, err  # the value, too
     assert not (tmp_path / "out").exists()
 
 
