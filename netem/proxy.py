@@ -134,7 +134,8 @@ class _Proxy:
         self.errors = 0
         self.foreign_stamps = 0  # samples without our ingress timestamp: stamped when taken instead
         self.wake_lateness = Histogram()  # start of each release batch after the earliest due time in it (ns)
-        self._zid = session.zid()
+        self._zid = str(session.zid())
+        self._stamp_id: Any = None  # our TimestampId once seen: compared as an object, not a string, per sample
         self._error_kinds: set[str] = set()
         self._control_lock = threading.Lock()
         self._truth_pub = declare_record_publisher(session, self.keys.truth)
@@ -244,7 +245,10 @@ class _Proxy:
         wall − monotonic offset maps it, so a clock step cannot shift it); now if it has none."""
         now = self.now()
         ts = sample.timestamp
-        if ts is not None and ts.get_id() == self._zid:
+        stamp_id = None if ts is None else ts.get_id()
+        if stamp_id is not None and stamp_id != self._stamp_id and str(stamp_id) == self._zid:
+            self._stamp_id = stamp_id
+        if stamp_id is not None and stamp_id == self._stamp_id:
             t = ts.get_time_as_ntp64().as_nanos() - (time.time_ns() - now)
             if now - MAX_QUEUED_NS < t <= now:
                 return t

@@ -72,6 +72,7 @@ def test_delays_loss_and_delivery_through_real_zenoh(start_proxy, tmp_path):
     fwd, bwd = proxy.got.truth_of("forward"), proxy.got.truth_of("backward")
     assert len(fwd) == state["directions"]["forward"]["packets"] > 0.97 * n  # Zenoh's DROP may lose a few on the way in
     assert len(bwd) == state["directions"]["backward"]["packets"] > 0.97 * n
+    assert state["foreign_stamps"] == 0  # every arrival time is Zenoh's ingress stamp, not when netem got to it
 
     for rows, planned in ((fwd, 0.05), (bwd, 0.02)):
         delivered = [r for r in rows if r["fate"] == "delivered"]
