@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from wavetele.common.config import ConfigError
 
-__all__ = ["is_number", "read_lines", "read_series"]
+__all__ = ["is_number", "read_lines", "read_series", "sample_value"]
 
 _MISSING = ("", "lost", "nan", "-")
 
@@ -39,6 +39,21 @@ def is_number(text: str) -> bool:
 def _is_header(line: str) -> bool:
     """A first line with a word that is neither a number nor a missing mark, e.g. ``time_s,delay_s``."""
     return any(c.lower() not in _MISSING and not is_number(c) for c in _cells(line))
+
+
+def sample_value(
+    text: str, scale: float, source: str, n: int, *, where: str = "", missing: tuple[str, ...] = _MISSING
+) -> tuple[float, bool]:
+    """``(value·scale, False)`` of one cell, ``(nan, True)`` for a loss mark; ConfigError naming line ``n`` else."""
+    if text.lower() in missing:
+        return math.nan, True
+    try:
+        v = float(text) * scale
+    except ValueError:
+        raise ConfigError(source, f"line {n}", f"expected a number or 'lost'{where}, got {text!r}") from None
+    if not math.isfinite(v):
+        raise ConfigError(source, f"line {n}", f"expected a finite value, got {text!r}")
+    return v, False
 
 
 def read_series(path: str | Path, *, interval_s: float = 1.0, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -76,16 +91,7 @@ def read_series(path: str | Path, *, interval_s: float = 1.0, scale: float = 1.0
                 raise ConfigError(source, f"line {n}", f"expected a finite time, got {t_text!r}")
         if times and t <= times[-1]:
             raise ConfigError(source, f"line {n}", f"time {t} does not increase (previous {times[-1]})")
-        if v_text.lower() in _MISSING:
-            v, gone = math.nan, True
-        else:
-            try:
-                v = float(v_text) * scale
-            except ValueError:
-                raise ConfigError(source, f"line {n}", f"expected a number or 'lost', got {v_text!r}") from None
-            if not math.isfinite(v):
-                raise ConfigError(source, f"line {n}", f"expected a finite value, got {v_text!r}")
-            gone = False
+        v, gone = sample_value(v_text, scale, source, n)
         times.append(t)
         values.append(v)
         missing.append(gone)

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 from wavetele.common.config import ConfigError
-from wavetele.common.csvseries import read_lines, read_series
+from wavetele.common.csvseries import read_lines, read_series, sample_value
 
 __all__ = ["TIME_UNITS", "VALUE_UNITS", "add_gaps", "is_ping_log", "read_ping", "read_trace", "read_trace_csv"]
 
@@ -127,19 +127,9 @@ def read_trace_csv(
                 raise ConfigError(source, f"line {n}", f"expected {what} in column {time_column!r}, got {cells[ti]!r}") from None
         if times and t <= times[-1]:
             raise ConfigError(source, f"line {n}", f"time {cells[ti] if ti is not None else t!r} does not increase")
-        text = cells[vi].strip()
-        if text.lower() in _MISSING:
-            v, gone = math.nan, True
-        else:
-            try:
-                v = float(text) * VALUE_UNITS[value_unit]
-            except ValueError:
-                raise ConfigError(
-                    source, f"line {n}", f"expected a number or 'lost' in column {value_column!r}, got {text!r}"
-                ) from None
-            if not math.isfinite(v):
-                raise ConfigError(source, f"line {n}", f"expected a finite value, got {text!r}")
-            gone = False
+        v, gone = sample_value(
+            cells[vi].strip(), VALUE_UNITS[value_unit], source, n, where=f" in column {value_column!r}", missing=_MISSING
+        )
         times.append(t)
         values.append(v)
         lost.append(gone)
