@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from wavetele.bench.floor import ProcessTree, floor, process_name, window_cores
+from wavetele.bench.floor import ProcessTree, floor, process_name, summary_rows, window_cores
 
 BUSY_CPU_S = 0.5
 # a parent that starts a busy and a sleeping child and reports, from wait4, what each really used
@@ -113,3 +113,5 @@ def test_floor_moves_the_packets_and_costs_something():
     assert all(res["cores"][role] > 0 for role in ("master", "slave", "relay"))
     assert res["cores"]["total"] == pytest.approx(sum(res["cores"][r] for r in ("master", "slave", "relay")))
     assert 100 <= res["payload_bytes"] <= 160  # the real encoder's wave packet
+    row = summary_rows({"floor": res})[0]
+    assert row["ratio"] == 1.0 and row["body"].startswith("m ") and " s " in row["body"]  # the empty body's transport calls

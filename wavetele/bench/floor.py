@@ -701,6 +701,7 @@ def _row(name: str, res: dict, floor_total: float | None) -> dict:
             "procs": _fmt_cores(res["cores"]),
             "missing": f"{lost} packets",
             "p99": "—",
+            "body": _bodies(res.get("loops") or {}),
             "metrics": "—",
             "ticks": ticks,
         }
@@ -732,9 +733,22 @@ def _row(name: str, res: dict, floor_total: float | None) -> dict:
         "procs": procs,
         "missing": miss,
         "p99": p99,
+        "body": _bodies(timing),
         "metrics": f"{mcpu['total']:.2f}" if "total" in mcpu else "—",
         "ticks": ticks,
     }
+
+
+def _bodies(loops: Mapping[str, dict]) -> str:
+    """Each station's median tick body (µs): the floor's is its empty loop's transport calls alone."""
+    return (
+        " ".join(
+            f"{r[0]} {loops[r]['body_us_p50']:.0f}"
+            for r in ("master", "slave")
+            if isinstance(loops.get(r), dict) and loops[r].get("body_us_p50") is not None
+        )
+        or "—"
+    )
 
 
 _COLUMNS = (
@@ -744,6 +758,7 @@ _COLUMNS = (
     ("procs", "per process (cores)"),
     ("missing", "records missing"),
     ("p99", "station p99 vs probe"),
+    ("body", "tick body p50 µs"),
     ("metrics", "metrics.json cpu"),
     ("ticks", "packets sent m s"),
 )
