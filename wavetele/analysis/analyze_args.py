@@ -35,7 +35,9 @@ def register(sub) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("file", type=Path, help="an MCAP recording")
-    p.add_argument("--out", type=Path, help="output folder (default: out/analyze-<file stem>)")
+    p.add_argument(
+        "-o", "--out", type=Path, metavar="DIR", help="output folder for its several files (default: out/analyze-<file stem>)"
+    )
     p.add_argument("--scenario", help="scenario TOML or shipped name to use instead of the recorded one")
     p.add_argument("--estimators", nargs="+", choices=ESTIMATORS, default=list(ESTIMATORS), help="offline estimators to run")
     p.add_argument("--quiet", action="store_true", help="no progress line")

@@ -23,7 +23,9 @@ def register(sub) -> None:
     )
     p.add_argument("file", type=Path, help="an MCAP recording")
     p.add_argument("--foxglove", action="store_true", help="write JSON channels with jsonschema schemas (the only format so far)")
-    p.add_argument("-o", "--out", type=Path, help="output MCAP file (default: <file>-foxglove.mcap)")
+    p.add_argument(
+        "-o", "--out", type=Path, metavar="FILE", help="the MCAP file to write (one file; default: <file>-foxglove.mcap)"
+    )
     p.add_argument(
         "--layout",
         type=Path,

@@ -27,7 +27,14 @@ def register(sub) -> None:
     p.add_argument("--only", nargs="+", choices=SECTIONS, help="run only these sections")
     p.add_argument("--skip", nargs="+", choices=SECTIONS, default=[], help="skip these sections")
     p.add_argument("--seconds", type=float, default=20.0, help="length of each real-time measurement (default 20)")
-    p.add_argument("-o", "--out", type=Path, default=Path("out/bench.json"), help="JSON file to write")
+    p.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        default=Path("out/bench.json"),
+        metavar="FILE",
+        help="the JSON file to write (one file; default: out/bench.json)",
+    )
     p.add_argument(
         "--old-tree",
         type=Path,

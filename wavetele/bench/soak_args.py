@@ -37,7 +37,9 @@ def register(sub) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--minutes", type=float, default=10.0, help="length of the run (default 10)")
-    p.add_argument("--out", type=Path, help="output folder (default: recordings/soak-<time>)")
+    p.add_argument(
+        "-o", "--out", type=Path, metavar="DIR", help="output folder for its several files (default: recordings/soak-<time>)"
+    )
     p.add_argument("--rate-hz", type=float, default=1000.0, help="loop rate (default 1000)")
     p.add_argument("--delay-ms", type=float, default=20.0, help="one-way delay, each direction (default 20)")
     p.add_argument("--jitter-ms", type=float, default=2.0, help="uniform jitter half-width (default 2)")

@@ -24,7 +24,7 @@ def add_station_args(p: argparse.ArgumentParser, role: str) -> None:
     p.add_argument(
         "--duration", type=float, metavar="S", help="stop after S seconds (default: the scenario's; 0 = run until stopped)"
     )
-    p.add_argument("--mode", help="override control.mode")
+    p.add_argument("--mode", help="override control.mode (the control scheme; Zenoh's -m/--mode is --zenoh-mode here)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override any scenario key (repeatable)")
     p.add_argument("--direct", action="store_true", help="no netem in between: listen on the peer's sent key")
     p.add_argument("--start-at-ns", type=int, metavar="NS", help="wall-clock time (time.time_ns) of tick 0")

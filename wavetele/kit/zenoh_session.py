@@ -47,12 +47,13 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
         conf = zenoh.Config()
     if args.zenoh_mode or not args.zenoh_config:
         conf.insert_json5("mode", json.dumps(args.zenoh_mode or "peer"))
+    scouting = args.multicast_scouting  # None: not given (off, or the config file's choice)
     if not args.zenoh_config:
-        conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(args.multicast_scouting)))
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(scouting)))
         for prio in ("real_time", "interactive_high", "data"):
             conf.insert_json5(f"transport/link/tx/queue/size/{prio}", str(TX_QUEUE))
-    elif args.multicast_scouting:
-        conf.insert_json5("scouting/multicast/enabled", "true")
+    elif scouting is not None:
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(scouting)))
     listen = args.listen
     if listen is None and not args.zenoh_config:
         listen = [RENDEZVOUS, EPHEMERAL] if args._listens_on_rendezvous else [EPHEMERAL]

@@ -18,5 +18,5 @@ __all__ = ["register"]
 def register(sub) -> None:
     p = sub.add_parser("recover", help="rebuild a valid MCAP file from one whose recorder was killed", description=__doc__)
     p.add_argument("file", type=Path, help="the unfinished MCAP file (left unchanged)")
-    p.add_argument("-o", "--out", type=Path, help="the rebuilt file (default: <file>-fixed.mcap)")
+    p.add_argument("-o", "--out", type=Path, metavar="FILE", help="the rebuilt MCAP file (one file; default: <file>-fixed.mcap)")
     p.set_defaults(func=LazyCommand("wavetele.recording.recover:main"))

@@ -56,9 +56,9 @@ class ReplayConfig:
         if not (self.rate > 0 and np.isfinite(self.rate)):
             raise ConfigError("--rate", str(self.rate), "must be a positive number")
         if self.start_s < 0:
-            raise ConfigError("--start", str(self.start_s), "must be ≥ 0")
+            raise ConfigError("--start-offset", str(self.start_s), "must be ≥ 0")
         if self.duration_s is not None and self.duration_s <= 0:
-            raise ConfigError("--duration", str(self.duration_s), "must be positive")
+            raise ConfigError("--playback-duration", str(self.duration_s), "must be positive")
 
 
 @dataclass

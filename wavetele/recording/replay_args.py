@@ -40,11 +40,35 @@ def register(sub) -> None:
     )
     p.add_argument("file", type=Path, help="an MCAP recording")
     p.add_argument("--order", choices=("log", "publish"), default="log", help="pace by receive (log) or sender (publish) times")
-    p.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1 = real time)")
-    p.add_argument("--start", type=float, default=0.0, metavar="S", help="skip the first S seconds of the recording")
-    p.add_argument("--duration", type=float, metavar="S", help="replay S seconds of the recording")
-    p.add_argument("--loop", action="store_true", help="start over at the end, until stopped")
-    p.add_argument("--keys", action="append", default=[], metavar="GLOB", help="only keys matching GLOB (repeatable)")
+    # spelled as ros2 bag play (-r, -l, --start-offset, --playback-duration); the first spellings stay as aliases
+    p.add_argument("-r", "--rate", type=float, default=1.0, metavar="FACTOR", help="speed factor (default 1 = real time)")
+    p.add_argument(
+        "--start-offset",
+        "--start",
+        dest="start",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="skip the first S seconds of the recording (alias: --start)",
+    )
+    p.add_argument(
+        "--playback-duration",
+        "--duration",
+        dest="duration",
+        type=float,
+        metavar="S",
+        help="replay S seconds of the recording (alias: --duration)",
+    )
+    p.add_argument("-l", "--loop", action="store_true", help="start over at the end, until stopped (-l is not --listen here)")
+    p.add_argument(
+        "--include",
+        "--keys",
+        dest="keys",
+        action="append",
+        default=[],
+        metavar="GLOB",
+        help="only keys matching GLOB, whole or below wavetele/<session>/ (repeatable; alias: --keys)",
+    )
     p.add_argument("--exclude", action="append", default=[], metavar="GLOB", help="not keys matching GLOB (repeatable)")
     p.add_argument("--remap", action="append", default=[], metavar="FROM=TO", help="key prefix remap (repeatable)")
     p.add_argument("--tokens", action="store_true", help="recreate the recorded liveliness tokens (alive/*) at their times")
@@ -56,7 +80,7 @@ def register(sub) -> None:
         metavar="S",
         help="wait up to S seconds for a subscriber on every key before starting",
     )
-    p.add_argument("--report", type=Path, metavar="FILE", help="also write the closing report as JSON")
+    p.add_argument("--report", type=Path, metavar="FILE", help="also write the closing report to FILE (one JSON file)")
     p.add_argument("--quiet", action="store_true", help="only the closing report")
-    add_zenoh_args(p)
+    add_zenoh_args(p, short_listen=False)  # -l is --loop, as in ros2 bag play
     p.set_defaults(func=LazyCommand("wavetele.recording.replay:main"))

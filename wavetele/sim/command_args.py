@@ -24,6 +24,8 @@ def add_scenario_args(p: argparse.ArgumentParser, *, default: str | None = None)
 def register(sub) -> None:
     p = sub.add_parser("sim", help="run a scenario in the deterministic lockstep simulator", description=__doc__)
     add_scenario_args(p)
-    p.add_argument("--out", type=Path, help="output folder (default: out/sim-<name>-<mode>)")
+    p.add_argument(
+        "-o", "--out", type=Path, metavar="DIR", help="output folder for its several files (default: out/sim-<name>-<mode>)"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=LazyCommand("wavetele.sim.command:run_cli"))

@@ -27,7 +27,13 @@ def register(sub) -> None:
     p.add_argument("--duration", type=float, metavar="S", help="override run.duration_s")
     p.add_argument("--mode", help="override control.mode")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override any scenario key (repeatable)")
-    p.add_argument("--out", type=Path, help="output folder (default: recordings/run-<name>-<time>)")
+    p.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="output folder for its several files: run.mcap, metrics.json, plots, logs (default: recordings/run-<name>-<time>)",
+    )
     p.add_argument("--session", help="session name (default: a fresh random one)")
     p.add_argument("--no-netem", action="store_true", help="connect master and slave directly")
     p.add_argument("--quiet", action="store_true", help="no status line")

@@ -21,7 +21,14 @@ __all__ = ["register"]
 def register(sub) -> None:
     p = sub.add_parser("study", help="run a grid of scenarios and write a report (tables, maps, figures)", description=__doc__)
     p.add_argument("specs", nargs="+", metavar="SPEC", help="study spec file or shipped name (modes, stability-map, …, all)")
-    p.add_argument("--out", type=Path, default=Path("out/study"), help="study folder (default: out/study)")
+    p.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        default=Path("out/study"),
+        metavar="DIR",
+        help="study folder for its many files (default: out/study)",
+    )
     p.add_argument("--quick", action="store_true", help="each spec's small [quick] variant (tests, smoke runs)")
     p.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario key in every run (over the grid)"

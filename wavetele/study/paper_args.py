@@ -18,7 +18,14 @@ __all__ = ["register"]
 
 def register(sub) -> None:
     p = sub.add_parser("paper", help="reproduce the paper's figures and write paper.md", description=__doc__)
-    p.add_argument("--out", type=Path, default=Path("out/paper"), help="output folder (default: out/paper)")
+    p.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        default=Path("out/paper"),
+        metavar="DIR",
+        help="output folder for paper.md and its figures (default: out/paper)",
+    )
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel simulations (default: all cores)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=LazyCommand("wavetele.study.paper:main"))

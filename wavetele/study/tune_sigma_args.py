@@ -36,6 +36,13 @@ def register(sub) -> None:
     p.add_argument("--sigmas", type=float, nargs="+", metavar="σ", help="σ grid")
     p.add_argument("--duration", type=float, default=DURATION_S, metavar="S", help="length of each run")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel processes (default: all cores)")
-    p.add_argument("-o", "--out", type=Path, default=Path("out/sigma_schedule.json"), help="schedule JSON to write")
+    p.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        default=Path("out/sigma_schedule.json"),
+        metavar="FILE",
+        help="the schedule JSON to write (one file; default: out/sigma_schedule.json)",
+    )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=LazyCommand("wavetele.study.tune_sigma:main"))
