@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import signal
+import subprocess
 import time
 
 import pytest
@@ -190,3 +191,49 @@ def test_unwritable_output_fails_at_start_with_a_clear_message(procs, tmp_path, 
     assert "recording wavetele/" not in log  # it never got as far as subscribing
     assert (tmp_path / "exists.mcap").read_bytes() == b"keep me"
     assert rec.returncode == 2
+
+
+@pytest.mark.timeout(90)
+def test_include_and_exclude_choose_what_is_stored_once_each(procs, tmp_path, endpoint, zsession):
+    """Overlapping includes store a key once, excludes win over includes, explicit includes decide alive/* too."""
+    session = "filters"
+    out = tmp_path / "filtered.mcap"
+    filters = ["--include", "state/*", "--include", "*/master", "--include", "meta/*", "--include", "alive/master"]
+    filters += ["--exclude", "state/slave", "--exclude", "wavetele/filters/meta/netem"]  # relative or whole, alike
+    argv = [*WAVETELE, "record", "-o", str(out), *local_argv(session, listen=[endpoint]), *filters]
+    rec = procs.start("record", argv)
+    zs = zsession(session)
+    wait_recorder(zs, session, rec)
+    _start_publishers(procs, tmp_path, session, endpoint, 1.0, [["master", "slave", "netem"]])
+    assert procs.wait("synth0", 40) == 0, procs.log("synth0")
+    published = _reports(tmp_path, 1)
+    _wait_written(zs, session, {"wavetele/filters/state/master": published["wavetele/filters/state/master"]["count"]})
+    procs.signal("record", signal.SIGINT)
+    assert procs.wait("record") == 0, procs.log("record")
+
+    recording = Recording(out)
+    keys = {c.key for c in recording.channels.values()}
+    assert {"state/master", "meta/master", "meta/slave", "alive/master"} <= keys
+    assert not keys & {"state/slave", "netem/truth", "netem/state", "meta/netem", "alive/slave", "alive/netem"}, keys
+    want = published["wavetele/filters/state/master"]
+    payloads = [m.data for m in recording.stored("state/master")]  # covered by two includes, stored once
+    assert len(payloads) == want["count"] > 0
+    assert digest(iter(payloads)) == want["sha256"]
+    assert json.loads(recording.metadata["recording"]["excluded"]) == [
+        "wavetele/filters/state/slave",
+        "wavetele/filters/meta/netem",
+    ]
+
+
+def test_a_bad_key_expression_is_refused_before_anything_starts(tmp_path):
+    out = tmp_path / "x.mcap"
+    r = subprocess.run(
+        [*WAVETELE, "record", "-o", str(out), "--include", "state//x", *local_argv("bad")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2, r.stderr
+    assert "--include" in r.stderr and "state//x" in r.stderr and "not a Zenoh key expression" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert not out.exists()

@@ -3,7 +3,8 @@
 What it subscribes to (``SessionKeys.recorded``): the stations' and netem's batches
 (``state/<role>``, ``netem/truth``: every telemetry row, every wave packet as sent, every
 packet's fate, once each), ``meta/<role>`` and netem's state; not the real-time wave keys, whose
-packets are already in the batches (``--all-keys`` records those too, e.g. for a foreign stack).
+packets are already in the batches (``--all-keys`` records those too, e.g. for a foreign stack);
+``--include`` / ``--exclude`` choose other keys (``wavetele.recording.key_filter``).
 
 The command's description (its ``--help``) and flags: ``recorder_args``.
 """
@@ -21,6 +22,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import msgpack
@@ -34,11 +36,12 @@ from wavetele.kit.record_barrier import FINAL
 from wavetele.kit.shutdown import GracefulStop
 from wavetele.kit.zenoh_session import declare_data_publisher, open_session, zenoh_config
 from wavetele.recording.allocator import heap_stats, limit_arenas, map_large, trimmer
+from wavetele.recording.key_filter import KeyFilter, session_key_expr
 from wavetele.recording.layout import McapSink, alive_payload, kind_of, stamp, suffix_of
 from wavetele.recording.recorder_args import CHUNK_KIB, FLUSH_S, MIN_FREE_MIB, QUEUE_MIB
 from wavetele.recording.sample_ring import SampleRing
 
-__all__ = ["RecordConfig", "Recorder", "open_output", "run"]
+__all__ = ["RecordConfig", "Recorder", "key_filter", "open_output", "run"]
 
 _VOLATILE_META = ("tick", "t_ns", FINAL)  # change every second, or only at the end: no reason for new metadata
 # the writer's nap when the queue is empty; at 0.5 ms its wake-ups and GIL hand-overs cost the
@@ -65,6 +68,8 @@ class RecordConfig:
     quiet: bool = False
     all_keys: bool = False  # every key of the session, the real-time wave keys included (default: the recorded ones)
     rt_priority: int = 0  # SCHED_FIFO for every thread of the recorder (0: normal scheduling): CPU hogs cannot starve it
+    include: tuple[str, ...] = ()  # key expressions to subscribe to instead of the default set (--include)
+    exclude: tuple[str, ...] = ()  # and keys not to store, even where an include covers them (--exclude)
 
     def __post_init__(self) -> None:
         if not self.queue_mib >= 0.01:
@@ -112,6 +117,7 @@ class Recorder:
     cfg: RecordConfig
     sink: McapSink
     queue: SampleRing = field(init=False)
+    keys: KeyFilter = field(init=False)  # what is subscribed and which samples are stored
     # samples taken in; each counter has one writer, because the sample and liveliness callbacks
     # may run on different threads and ``+= 1`` from two threads can lose an increment
     samples: int = 0
@@ -132,6 +138,7 @@ class Recorder:
 
     def __post_init__(self) -> None:
         self.queue = SampleRing(round(self.cfg.queue_mib * 2**20))
+        self.keys = key_filter(self.cfg)
 
     # --- Zenoh side: timestamp, enqueue, never block ---------------------------------------
     def _enqueue(self, topic: str, recv_ns: int, data: bytes) -> None:
@@ -148,13 +155,19 @@ class Recorder:
     def received(self) -> int:
         return self.samples + self.alive_changes
 
-    def on_sample(self, sample: zenoh.Sample) -> None:
+    def on_sample(self, sample: zenoh.Sample, via: int = 0) -> None:
+        """A sample from subscription ``via``: stored if that subscription owns its key (``KeyFilter``)."""
         recv_ns = time.time_ns()
         if sample.kind == zenoh.SampleKind.PUT:
-            topic, data = str(sample.key_expr), sample.payload.to_bytes()
-            self.samples += 1
-            self._enqueue(topic, recv_ns, data)
-            if "/meta/" in topic:  # once a second per process: cheap enough to read here
+            topic = str(sample.key_expr)
+            stored, meta = self.keys.owner(topic) == via, "/meta/" in topic
+            if not (stored or meta):
+                return
+            data = sample.payload.to_bytes()
+            if stored:
+                self.samples += 1
+                self._enqueue(topic, recv_ns, data)
+            if meta:  # once a second per process: cheap enough to read here; a final counts even if not stored
                 self._note_final(data)
 
     def _note_final(self, data: bytes) -> None:
@@ -167,6 +180,8 @@ class Recorder:
             self.finals.add(nonce)
 
     def on_alive(self, sample: zenoh.Sample) -> None:
+        if not self.keys.keeps_alive(str(sample.key_expr)):
+            return
         self.alive_changes += 1
         self._enqueue(str(sample.key_expr), time.time_ns(), alive_payload(sample.kind == zenoh.SampleKind.PUT))
 
@@ -289,6 +304,8 @@ class Recorder:
                     "queue_high_water": str(self.high_water),
                     "flushes": str(self.flushes),
                     "clock_offsets_ns": json.dumps(offsets),
+                    "subscribed": json.dumps(self.keys.subscriptions),
+                    "excluded": json.dumps(self.keys.exclude),
                 },
             )
             self.sink.finish()
@@ -314,6 +331,13 @@ def _strings(d: dict) -> dict[str, str]:
     return {str(k): v if isinstance(v, str) else json.dumps(v) for k, v in d.items() if k != "scenario_toml"}
 
 
+def key_filter(cfg: RecordConfig) -> KeyFilter:
+    """The subscriptions: ``--include`` if given, else every key (``--all-keys``) or the default set."""
+    keys = SessionKeys(cfg.session)
+    subs = cfg.include or ((keys.all,) if cfg.all_keys else keys.recorded)
+    return KeyFilter(subs, cfg.exclude, explicit=bool(cfg.include))
+
+
 def run(cfg: RecordConfig, zconf: zenoh.Config) -> int:
     """Record until a signal (or ``duration_s``); returns the exit code. The file is finished on every way out."""
     limit_arenas(2)  # before the writer and Zenoh start their threads
@@ -327,7 +351,10 @@ def run(cfg: RecordConfig, zconf: zenoh.Config) -> int:
     stopped_by = "error"
     try:
         with GracefulStop("record") as stop, open_session(zconf) as zs:
-            subs = [zs.declare_subscriber(k, rec.on_sample) for k in ((keys.all,) if cfg.all_keys else keys.recorded)]
+            wanted = rec.keys.subscriptions
+            subs = [zs.declare_subscriber(k, partial(rec.on_sample, via=i)) for i, k in enumerate(wanted)]
+            if not rec.keys.covers(keys.meta("*")):  # the final meta records still confirm (record_barrier), unstored
+                subs.append(zs.declare_subscriber(keys.meta("*"), partial(rec.on_sample, via=len(wanted))))
             alive = zs.liveliness().declare_subscriber(keys.alive_all, rec.on_alive, history=True)
             status = zs.declare_queryable(keys.record_status, rec.on_status)
             token = zs.liveliness().declare_token(keys.alive("record"))
@@ -342,7 +369,9 @@ def run(cfg: RecordConfig, zconf: zenoh.Config) -> int:
                 "out": str(cfg.out),
             }
             say(
-                f"record: recording {', '.join((keys.all,) if cfg.all_keys else keys.recorded)} to {cfg.out}"
+                f"record: recording {', '.join(wanted)}"
+                + (f" except {', '.join(cfg.exclude)}" if cfg.exclude else "")
+                + f" to {cfg.out}"
                 + (f" (SCHED_FIFO {cfg.rt_priority})" if cfg.rt_priority and not rt else "")
             )
             end = math.inf if cfg.duration_s is None else time.monotonic() + cfg.duration_s
@@ -383,5 +412,7 @@ def main(args: argparse.Namespace) -> int:
         quiet=args.quiet,
         all_keys=args.all_keys,
         rt_priority=args.rt_priority,
+        include=tuple(session_key_expr(k, args.session, "--include") for k in args.include),
+        exclude=tuple(session_key_expr(k, args.session, "--exclude") for k in args.exclude),
     )
     return run(cfg, zconf)

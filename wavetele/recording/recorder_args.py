@@ -3,7 +3,9 @@
 What it subscribes to: the stations' and netem's batches (``state/<role>``, ``netem/truth``: every
 telemetry row, every wave packet as sent, every packet's fate, once each), ``meta/<role>`` and
 netem's state; not the real-time wave keys, whose packets are already in the batches
-(``--all-keys`` records those too, e.g. for a foreign stack).
+(``--all-keys`` records those too, e.g. for a foreign stack). ``--include KEYEXPR`` subscribes to other
+keys instead, ``--exclude KEYEXPR`` leaves keys out (both repeatable, as ros2 bag record's topics);
+a key covered by two includes is stored once.
 
 A separate process because writing from inside a 1 kHz loop stalled it by milliseconds
 through the GIL (NOTES). The Zenoh callback only timestamps and copies into a bounded ring
@@ -21,6 +23,7 @@ Live status: a query on ``wavetele/<session>/record/status`` returns JSON counte
 from __future__ import annotations
 
 import argparse
+import textwrap
 from pathlib import Path
 
 from wavetele.kit.lazy import LazyCommand
@@ -42,7 +45,13 @@ def register(sub) -> None:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--out", type=Path, help="MCAP file to write (default: recordings/<session>-<time>.mcap)")
+    p.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        metavar="FILE",
+        help="the MCAP file to write (one file; default: recordings/<session>-<time>.mcap)",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace an existing file")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: at SIGINT/SIGTERM)")
     p.add_argument(
@@ -63,11 +72,38 @@ def register(sub) -> None:
         metavar="N",
         help="run the recorder's threads SCHED_FIFO at priority N (needs root or CAP_SYS_NICE; default 0: off)",
     )
-    p.add_argument(
+    keys = p.add_argument_group(
+        "keys",
+        textwrap.fill(
+            "What is subscribed and stored, as ros2 bag record's topics: Zenoh key expressions below "
+            "wavetele/<session>/ (taken whole if they start with wavetele/). Default: state/*, netem/*, meta/* and "
+            "the liveliness tokens alive/*.",
+            width=78,
+        ),
+    )
+    which = keys.add_mutually_exclusive_group()
+    which.add_argument(
+        "-a",
         "--all-keys",
         action="store_true",
         help="record every key of the session, the wave packets on */sent and */recv too (default: the batches, "
-        "meta and netem's state, which already hold every packet once)",
+        "meta and netem's state, which already hold every packet once); the same as --include '**'",
+    )
+    which.add_argument(
+        "--include",
+        action="append",
+        default=[],
+        metavar="KEYEXPR",
+        help="subscribe to KEYEXPR instead of the default set, repeatable (e.g. --include 'state/*'); alive/* is then "
+        "stored only if an include covers it",
+    )
+    keys.add_argument(
+        "--exclude",
+        action="append",
+        default=[],
+        metavar="KEYEXPR",
+        help="do not store keys KEYEXPR covers, repeatable (e.g. --exclude netem/state); meta/* is still read for the "
+        "stop barrier (record_barrier) when excluded",
     )
     add_zenoh_args(p)
     p.set_defaults(func=LazyCommand("wavetele.recording.recorder:main"))
