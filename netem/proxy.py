@@ -31,6 +31,7 @@ from wavetele.netem.control import apply_update, get_config, set_config
 from wavetele.netem.core import DIRECTIONS, TRUTH_FIELDS, Copy, Netem, Pair, TruthRecord
 from wavetele.netem.proxy_args import POLL_MIN_US, POLL_US, SPIN_US, SWITCH_INTERVAL_US
 from wavetele.netem.scheduler import ReleaseScheduler, WallClock
+from wavetele.netem.tc_words import apply_impairment_args, clauses_of
 from zenoh.handlers import FifoChannel
 
 from wavetele import __version__
@@ -404,7 +405,8 @@ def format_summary(state: dict[str, Any], *, drained: bool) -> str:
 
 
 def _network_from_args(args: argparse.Namespace) -> NetworkConfig:
-    """The [network] of --scenario (seed: its own, else run.seed, as the simulator), or --config; then --seed."""
+    """The [network] of --scenario (seed: its own, else run.seed, as the simulator), or --config; then the
+    one-line impairments (--delay, --loss, …) and --seed."""
     if args.scenario:
         sc = load_scenario(args.scenario)
         net = replace(sc.network, seed=sc.network.seed or sc.run.seed)
@@ -412,6 +414,7 @@ def _network_from_args(args: argparse.Namespace) -> NetworkConfig:
         net = load_toml(NetworkConfig, args.config)
     else:
         net = NetworkConfig()
+    net = apply_impairment_args(net, args)  # --delay, --loss, … (tc-netem's words) on top
     if args.seed is not None:
         if args.seed < 0:
             raise ConfigError("--seed", str(args.seed), "must be ≥ 0")
@@ -453,6 +456,9 @@ def proxy_config(args: argparse.Namespace) -> ProxyConfig:
 def run_cli(args: argparse.Namespace) -> int:
     conf = zenoh_config(args)
     if args.get_config or args.set is not None:
+        if clauses_of(args):
+            flags = ", ".join(flag for flag, _ in clauses_of(args))
+            raise ConfigError(flags, "", "configures the proxy being started; change a running one with --set JSON")
         return _client(args, conf)
     return run(proxy_config(args), conf)
 

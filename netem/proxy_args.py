@@ -4,12 +4,18 @@ Every packet on a source key goes through its direction's link model and leaves,
 byte, on the target key at its due time; one truth record per packet copy goes to
 ``netem/truth``. The configuration can be read and changed while running through the
 ``netem/control`` queryable (``--get-config``, ``--set JSON``).
+
+The impairments come from a scenario's ``[network]`` (``--scenario``), a network TOML
+(``--config``), or tc-netem's words in one line, alone or on top of either:
+``wavetele netem --delay 50ms 5ms 25% --loss 1% --rate 1mbit`` (the mapping: docs/netem.md).
 """
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+
+from wavetele.netem.impairment_args import add_impairment_args
 
 from wavetele.kit.lazy import LazyCommand
 from wavetele.kit.zenoh_args import add_zenoh_args
@@ -42,9 +48,11 @@ def register(sub) -> None:
         "--config",
         type=Path,
         metavar="FILE",
-        help="a TOML file whose top level is a network config (seed, [forward], [backward])",
+        help="a TOML file whose top level is a network config (seed, [forward], [backward]); no -c: in Zenoh's "
+        "examples -c is the Zenoh configuration, --zenoh-config here",
     )
     p.add_argument("--seed", type=int, help="override the seed of every random stream")
+    add_impairment_args(p, base="--scenario or --config (or an unimpaired link)")
     p.add_argument(
         "--pair",
         action="append",

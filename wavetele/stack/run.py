@@ -15,7 +15,7 @@ import socket
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import msgpack
@@ -30,6 +30,7 @@ from wavetele.kit.cpu import CpuMeter, steady_window
 from wavetele.kit.progress import Progress
 from wavetele.kit.shutdown import GracefulStop
 from wavetele.kit.tomlout import dumps
+from wavetele.netem.tc_words import apply_impairment_args, clauses_of
 
 __all__ = ["RunConfig", "free_port", "run"]
 
@@ -417,9 +418,18 @@ def _analyse(cfg: RunConfig, failed: list[str]) -> dict:
     return metrics
 
 
+def impaired(sc: Scenario, args: argparse.Namespace) -> Scenario:
+    """The scenario with the one-line impairments (--delay, --loss, …) in its [network], which netem reads."""
+    clauses = clauses_of(args)
+    if clauses and args.no_netem:
+        raise ConfigError(", ".join(f for f, _ in clauses), "", "impairments need netem: leave out --no-netem")
+    return replace(sc, network=apply_impairment_args(sc.network, args)) if clauses else sc
+
+
 def main(args: argparse.Namespace) -> int:
     path = scenario_path(args.scenario)
     sc = scenario_from_args(path, mode=args.mode, duration_s=args.duration, overrides=args.set)
+    sc = impaired(sc, args)
     check_startable(sc)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = args.out or Path("recordings") / f"run-{sc.run.name}-{stamp}"

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from wavetele.kit.lazy import LazyCommand
 from wavetele.kit.station_args import DEFAULT_SCENARIO
+from wavetele.netem.impairment_args import add_impairment_args
 
 __all__ = ["register"]
 
@@ -25,7 +26,7 @@ def register(sub) -> None:
         "scenario", nargs="?", default=DEFAULT_SCENARIO, help=f"scenario TOML or shipped name (default: {DEFAULT_SCENARIO})"
     )
     p.add_argument("--duration", type=float, metavar="S", help="override run.duration_s")
-    p.add_argument("--mode", help="override control.mode")
+    p.add_argument("--mode", help="override control.mode (the control scheme)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override any scenario key (repeatable)")
     p.add_argument(
         "-o",
@@ -44,4 +45,5 @@ def register(sub) -> None:
         metavar="N",
         help="SCHED_FIFO priority for the loops and netem's release thread, where permitted (0: off; default 10)",
     )
+    add_impairment_args(p, base="the scenario's [network] (what netem and the comparison with the simulator use)")
     p.set_defaults(func=LazyCommand("wavetele.stack.run:main"))
