@@ -13,6 +13,7 @@ from pathlib import Path
 
 from wavetele.kit.lazy import LazyCommand
 from wavetele.kit.station_args import DEFAULT_SCENARIO
+from wavetele.netem.impairment_args import add_impairment_args
 
 __all__ = ["register"]
 
@@ -25,9 +26,15 @@ def register(sub) -> None:
         "scenario", nargs="?", default=DEFAULT_SCENARIO, help=f"scenario TOML or shipped name (default: {DEFAULT_SCENARIO})"
     )
     p.add_argument("--duration", type=float, metavar="S", help="override run.duration_s")
-    p.add_argument("--mode", help="override control.mode")
+    p.add_argument("--mode", help="override control.mode (the control scheme)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override any scenario key (repeatable)")
-    p.add_argument("--out", type=Path, help="output folder (default: recordings/run-<name>-<time>)")
+    p.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="output folder for its several files: run.mcap, metrics.json, plots, logs (default: recordings/run-<name>-<time>)",
+    )
     p.add_argument("--session", help="session name (default: a fresh random one)")
     p.add_argument("--no-netem", action="store_true", help="connect master and slave directly")
     p.add_argument("--quiet", action="store_true", help="no status line")
@@ -38,4 +45,5 @@ def register(sub) -> None:
         metavar="N",
         help="SCHED_FIFO priority for the loops and netem's release thread, where permitted (0: off; default 10)",
     )
+    add_impairment_args(p, base="the scenario's [network] (what netem and the comparison with the simulator use)")
     p.set_defaults(func=LazyCommand("wavetele.stack.run:main"))
