@@ -73,7 +73,9 @@ def test_eq5_power_identity(case):
     lhs = dot(xdot, force)
     rhs = 0.5 * dot(u, u) - 0.5 * dot(v, v)
     scale = 0.5 * dot(u, u) + 0.5 * dot(v, v) + abs(lhs)
-    assert abs(lhs - rhs) <= REL * scale
+    # products of values near 1e-160 are subnormal, where precision is absolute, not relative: a floor of a few
+    # smallest normal numbers (hypothesis found such a case: 0 vs 1e-318)
+    assert abs(lhs - rhs) <= REL * scale + 16 * np.finfo(float).tiny
 
 
 @FAST
