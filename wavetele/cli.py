@@ -27,6 +27,7 @@ COMMANDS = {
     "export": "wavetele.analysis.export_args",
     "info": "wavetele.analysis.info_args",
     "replay": "wavetele.recording.replay_args",
+    "view": "wavetele.view.server_args",
     "analyze": "wavetele.analysis.analyze_args",
     "study": "wavetele.study.command_args",
     "soak": "wavetele.bench.soak_args",

@@ -13,21 +13,24 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 
 # each package and the packages it may import (besides itself, and the ``wavetele`` root for ``__version__``),
-# built layer on layer: common → process kit → recording and the processes → analysis → simulator → tools → CLI
+# built layer on layer: common → process kit → recording and the processes → analysis → simulator and the live view
+# → tools → CLI
 _KIT = {"wavetele.common", "wavetele.kit"}
 _PROCESSES = {"wavetele.master", "wavetele.slave", "wavetele.netem"}
 _ANALYSIS = _KIT | {"wavetele.recording", "wavetele.analysis"}
 _SIM = _ANALYSIS | _PROCESSES | {"wavetele.sim"}
+_VIEW = _ANALYSIS | {"wavetele.view"}  # the live view: the export's schemas and layout, fed from Zenoh
 ALLOWED = {
     "wavetele.common": set(),
     "wavetele.kit": {"wavetele.common"},
     "wavetele.recording": _KIT,
     **{p: _KIT for p in _PROCESSES},
     "wavetele.analysis": _KIT | {"wavetele.recording"},
+    "wavetele.view": _ANALYSIS,
     "wavetele.sim": _SIM,
-    "wavetele.stack": _SIM,
+    "wavetele.stack": _SIM | _VIEW,
     "wavetele.study": _SIM,
-    "wavetele.bench": _SIM | {"wavetele.stack", "wavetele.study"},
+    "wavetele.bench": _SIM | _VIEW | {"wavetele.stack", "wavetele.study"},
     "wavetele.cli": _KIT,  # it names the commands' modules as strings, imported when one runs
     "wavetele.__main__": {"wavetele.cli"},
 }

@@ -41,9 +41,10 @@ def _schema_name(kind: str, topic: str) -> str:
 
 
 def _log_topic(topic: str) -> str:
-    """Where an alive channel's changes go as ``foxglove.Log``: ``/wavetele/<session>/log/alive``."""
+    """Where an alive channel's changes go as ``foxglove.Log``: ``/wavetele/<session>/log``, the one log topic of a
+    session (a Log panel renders one topic, as ROS's ``/rosout``; the live view sends the processes' lines there too)."""
     session = session_of(topic)
-    return f"/wavetele/{session}/log/alive" if session else "/log/alive"
+    return f"/wavetele/{session}/log" if session else "/log"
 
 
 class _Specs:

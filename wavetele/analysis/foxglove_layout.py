@@ -131,7 +131,7 @@ def layout(session: str, state: Mapping[str, Mapping[str, dict]] | None = None) 
         "foxglovePanelTitle": "Log",
         "searchTerms": [],
         "minLogLevel": 1,
-        "topicToRender": f"/wavetele/{session}/log/alive",
+        "topicToRender": f"/wavetele/{session}/log",
     }
     return {
         "configById": config,

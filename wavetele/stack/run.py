@@ -55,6 +55,7 @@ class RunConfig:
     status: bool = True
     rt_priority: int = 10  # SCHED_FIFO for the loops and netem's release thread where permitted (0: off)
     probe: bool = True  # a bare probe loop beside the stations: the yardstick of their timing (``wavetele.kit.probe``)
+    view_port: int | None = None  # serve the live view (``wavetele view``) on 127.0.0.1:PORT (0: a free one); None: no view
     extra_args: dict[str, list[str]] = field(default_factory=dict)  # role → extra CLI flags (tests)
 
 
@@ -115,6 +116,20 @@ def start_order(cfg: RunConfig, endpoint: str, start_ns: int) -> list[Child]:
         rt = ["--rt-priority", str(max(0, cfg.rt_priority - RECORDER_BELOW))]
         record = [*_cli(), "record", "--out", str(cfg.out / "run.mcap"), "--overwrite", *rt, *zflags]
         kids.append(Child("record", record, logs / "record.log"))
+    if cfg.view_port is not None:
+        view = [
+            *_cli(),
+            "view",
+            "--port",
+            str(cfg.view_port),
+            "--layout",
+            str(cfg.out / "foxglove-layout.json"),
+            "--logs",
+            str(logs),
+            "--summary-json",
+            str(cfg.out / "view.summary.json"),
+        ]
+        kids.append(Child("view", [*view, *zflags], logs / "view.log"))
     if cfg.netem:
         netem = [
             *_cli(),
@@ -195,6 +210,8 @@ class Monitor:
 def run(cfg: RunConfig) -> tuple[int, dict]:
     """Run the processes to the end; returns (exit code, metrics)."""
     cfg.out.mkdir(parents=True, exist_ok=True)
+    if cfg.view_port == 0:  # resolved here, so the status line can say where to connect
+        cfg.view_port = free_port()
     (cfg.out / "scenario.original.toml").write_text(cfg.scenario_path.read_text(encoding="utf-8"), encoding="utf-8")
     (cfg.out / "scenario.toml").write_text(dumps(cfg.scenario.to_dict()), encoding="utf-8")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -228,6 +245,11 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
                 time.sleep(0.02)
             if time.time_ns() > start_ns:
                 say("run: warning: processes became ready after the common start time", file=sys.stderr)
+            if cfg.view_port is not None:
+                say(
+                    f"run: live view on ws://127.0.0.1:{cfg.view_port} (Foxglove: Open connection → Foxglove WebSocket; "
+                    f"Layouts → Import from file: {cfg.out / 'foxglove-layout.json'})"
+                )
             stations = [k for k in kids if k.role in ("master", "slave")]
             progress = Progress(f"run {cfg.scenario.run.name}", enabled=cfg.status)
             total = cfg.scenario.run.duration_s
@@ -384,7 +406,7 @@ def kill_all(kids: list[Child]) -> None:
 def stop_all(kids: list[Child]) -> None:
     """SIGINT to each child in turn, waiting for each (SIGKILL after the timeout)."""
     # stations first (they may still be finishing), then the infrastructure that records them
-    order = sorted(kids, key=lambda k: ("master", "slave", "probe", "netem", "record").index(k.role))
+    order = sorted(kids, key=lambda k: ("master", "slave", "probe", "view", "netem", "record").index(k.role))
     for k in order:
         k.signal(signal.SIGINT)
         k.wait(STOP_TIMEOUT_S)
@@ -435,6 +457,7 @@ def main(args: argparse.Namespace) -> int:
         netem=not args.no_netem,
         status=not args.quiet,
         rt_priority=args.rt_priority,
+        view_port=args.view,
     )
     code, metrics = run(cfg)
     if metrics:

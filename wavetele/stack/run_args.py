@@ -13,6 +13,7 @@ from pathlib import Path
 
 from wavetele.kit.lazy import LazyCommand
 from wavetele.kit.station_args import DEFAULT_SCENARIO
+from wavetele.view.server_args import DEFAULT_PORT as VIEW_PORT
 
 __all__ = ["register"]
 
@@ -31,6 +32,16 @@ def register(sub) -> None:
     p.add_argument("--session", help="session name (default: a fresh random one)")
     p.add_argument("--no-netem", action="store_true", help="connect master and slave directly")
     p.add_argument("--quiet", action="store_true", help="no status line")
+    p.add_argument(
+        "--view",
+        nargs="?",
+        type=int,
+        const=VIEW_PORT,
+        default=None,
+        metavar="PORT",
+        help=f"also serve a live Foxglove view on ws://127.0.0.1:PORT (default port {VIEW_PORT}; 0: any free one), "
+        "a process of its own whose CPU is counted with the others (wavetele view --help)",
+    )
     p.add_argument(
         "--rt-priority",
         type=int,
