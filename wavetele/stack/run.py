@@ -431,7 +431,7 @@ def _analyse(cfg: RunConfig, failed: list[str]) -> dict:
 
     metrics = analyze(cfg.out / "run.mcap", cfg.out, scenario=cfg.scenario)
     metrics["processes_failed"] = failed
-    for role in ("master", "slave"):
+    for role in ("master", "slave", "view"):
         p = cfg.out / f"{role}.summary.json"
         if p.exists():
             metrics[role] = json.loads(p.read_text(encoding="utf-8"))

@@ -123,18 +123,23 @@ def run(cfg: ViewConfig, zconf: zenoh.Config) -> int:
                 f"{cfg.rate_hz:g} rows/s per station" + (f"; layout {cfg.layout}" if cfg.layout else "")
             )
             end = math.inf if cfg.duration_s is None else started + cfg.duration_s
-            next_logs = 0.0
-            while not stop.is_set() and time.monotonic() < end:
+
+            def drain(logs: bool) -> None:
                 for sub in subs.values():
                     while (sample := sub.handler.try_recv()) is not None:
                         if sample.kind == zenoh.SampleKind.PUT:
                             publish(feed.sample(str(sample.key_expr), time.time_ns(), sample.payload.to_bytes()))
                 while (sample := alive.handler.try_recv()) is not None:
                     publish(feed.alive(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT, time.time_ns()))
-                now = time.monotonic()
-                if tail is not None and now >= next_logs:
+                if logs and tail is not None:
                     t_ns = time.time_ns()
                     publish([feed.log(t_ns, level_of(line), line, name) for name, line in tail.poll()])
+
+            next_logs = 0.0
+            while not stop.is_set() and time.monotonic() < end:
+                now = time.monotonic()
+                drain(logs=now >= next_logs)
+                if now >= next_logs:
                     next_logs = now + LOGS_S
                 if cfg.layout is not None and len(feed.schemas) != schemas_seen:
                     schemas_seen = len(feed.schemas)
@@ -143,6 +148,7 @@ def run(cfg: ViewConfig, zconf: zenoh.Config) -> int:
                         _write_atomic(cfg.layout, json.dumps(wanted, indent=2, ensure_ascii=False) + "\n")
                         layout_written = wanted
                 stop.event.wait(DRAIN_S)
+            drain(logs=True)  # what came since the last pass: the stations' closing lines, when run stops them first
             for entity in (*subs.values(), alive, token):
                 entity.undeclare()
     finally:

@@ -1,11 +1,11 @@
 // Foxglove's own WebSocket client (@foxglove/ws-protocol) against `wavetele view`, for tests/e2e/test_live_view.py.
 //
-//   node client.mjs URL DEADLINE_S
+//   node client.mjs URL DEADLINE_S OUT.json
 //
 // Waits for the server (until DEADLINE_S), connects, lists the channels the server advertises, subscribes to
 // every one, decodes each message with its channel's encoding (json) and checks it against the channel's
 // advertised JSON Schema (Ajv, draft 2020-12: the dialect the schemas declare). It collects until the server
-// closes the connection (or DEADLINE_S) and prints one JSON document on stdout: the subprotocol agreed, the
+// closes the connection (or DEADLINE_S) and writes one JSON document to OUT.json: the subprotocol agreed, the
 // server's info, the channels, every decoded message (topic, timestamp, value) and every schema error.
 //
 // The subprotocol: ws-protocol's FoxgloveClient.SUPPORTED_SUBPROTOCOL is "foxglove.websocket.v1", but the
@@ -15,12 +15,13 @@
 // what the server said, and then offers "foxglove.sdk.v1", as Foxglove's app does.
 import wsProtocol from "@foxglove/ws-protocol"; // CommonJS: its exports come as the default
 import Ajv2020Module from "ajv/dist/2020.js";
+import { writeFileSync } from "node:fs";
 import WebSocket from "ws";
 
 const { FoxgloveClient } = wsProtocol;
 const Ajv2020 = Ajv2020Module.default ?? Ajv2020Module;
 
-const [url, deadlineArg] = process.argv.slice(2);
+const [url, deadlineArg, outPath] = process.argv.slice(2);
 const deadline = Date.now() + Number(deadlineArg ?? 30) * 1000;
 const SDK_SUBPROTOCOL = "foxglove.sdk.v1";
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
@@ -64,7 +65,7 @@ function finish(why) {
   if (finished) return;
   finished = true;
   result.closed = why;
-  console.log(JSON.stringify(result));
+  writeFileSync(outPath, JSON.stringify(result)); // a file, not stdout: exit() would cut a pipe's pending writes
   process.exit(0);
 }
 
