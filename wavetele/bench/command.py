@@ -217,14 +217,18 @@ def _netem(args: argparse.Namespace) -> list[dict]:
 
 
 def _stack(args: argparse.Namespace) -> list[dict]:
-    """The live stack's CPU against the transport's floor, idle and beside two CPU hogs (and an older tree's, if given)."""
+    """The live stack's CPU against the transport's floor: idle, idle with the live view, beside two CPU hogs (and an
+    older tree's, if given)."""
     from wavetele.bench.floor import floor, stack, summary_rows
 
     runs = {"floor": floor(args.seconds)}
     for prefix, tree in [("stack", None), *([("old tree", args.old_tree)] if args.old_tree else [])]:
-        for hogs, what in ((0, "idle"), (2, "2 hogs")):
+        # the live view's row: the same run with `--view` (no client connected), so its CPU shows beside the rest
+        for hogs, what, view in ((0, "idle", False), (0, "idle, --view", True), (2, "2 hogs", False)):
+            if view and tree is not None:
+                continue  # an older tree may have no live view
             print(f"[bench] stack: {prefix}, {what} …", file=sys.stderr, flush=True)
-            runs[f"{prefix}, {what}"] = stack(args.seconds, hogs=hogs, tree=tree)
+            runs[f"{prefix}, {what}"] = stack(args.seconds, hogs=hogs, tree=tree, view=view)
     return summary_rows(runs)
 
 

@@ -55,7 +55,7 @@ EDGE_EARLY_S = 0.1  # the poll for the window's end is this early, so it falls i
 STACK_SLACK_S = 120.0  # ``wavetele run`` gets its duration plus this (start-up, analysis, plots) before it is killed
 HOG = "while True: pass"
 ROLES = ("master", "slave", "relay")
-STATION_ORDER = ("master", "slave", "relay", "netem", "record", "probe", "run")
+STATION_ORDER = ("master", "slave", "relay", "netem", "record", "view", "probe", "run")
 
 
 def _say(msg: str) -> None:
@@ -513,9 +513,12 @@ def _run_relay(args: argparse.Namespace) -> int:
 # the stack
 
 
-def stack(seconds: float, *, scenario: str = "paper-fig9", hogs: int = 0, tree: str | Path | None = None) -> dict:
+def stack(
+    seconds: float, *, scenario: str = "paper-fig9", hogs: int = 0, tree: str | Path | None = None, view: bool = False
+) -> dict:
     """``wavetele run SCENARIO --duration S`` of this checkout (``tree=None``) or of the checkout at ``tree``,
-    beside ``hogs`` busy loops: its process tree's CPU from /proc, and what its metrics.json says."""
+    beside ``hogs`` busy loops (and with ``view``: ``--view 0``, the live view on a free port, no client
+    connected): its process tree's CPU from /proc, and what its metrics.json says."""
     if tree is None:
         python, label = sys.executable, "this checkout"
     else:
@@ -532,6 +535,8 @@ def stack(seconds: float, *, scenario: str = "paper-fig9", hogs: int = 0, tree: 
         d = Path(tmp)
         out = d / "run"
         argv = [python, "-m", "wavetele.cli", "run", scenario, "--duration", f"{seconds:g}", "--out", str(out), "--quiet"]
+        if view:
+            argv += ["--view", "0"]
         try:
             for _ in range(hogs):  # at the caller's priority: no nice, no real-time
                 hog_procs.append(_spawn([sys.executable, "-c", HOG], d / "hogs.log"))
@@ -776,8 +781,10 @@ def _table_main(args: argparse.Namespace) -> int:
     _say(f"floor: {rows['floor']['cores']['total']:.2f} cores")
     cases = [("stack", None)] + ([("old", args.old_tree)] if args.old_tree else [])
     for prefix, tree in cases:
-        for hogs, what in ((0, "idle"), (args.hogs, "hogged")):
-            res = stack(args.seconds, scenario=args.scenario, hogs=hogs, tree=tree)
+        for hogs, what, view in ((0, "idle", False), (0, "idle, live view", True), (args.hogs, "hogged", False)):
+            if view and tree is not None:
+                continue  # an older tree may have no live view
+            res = stack(args.seconds, scenario=args.scenario, hogs=hogs, tree=tree, view=view)
             rows[f"{prefix} {what}"] = res
             total = (res.get("cores") or {}).get("total")
             _say(f"{prefix} {what}: exit {res['exit_code']}, " + ("no steady window" if total is None else f"{total:.2f} cores"))
