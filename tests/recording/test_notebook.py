@@ -89,6 +89,9 @@ def test_the_committed_notebook_has_no_outputs():
 def test_notebook_runs_and_draws_every_figure(executed: nbformat.NotebookNode):
     outs = _outputs(executed)
     assert not [o for o in outs if o.output_type == "error"]
+    # a warning in a cell (a deprecated call, a glyph matplotlib cannot draw) lands on stderr: the reader would see it
+    stderr = [o.text for o in outs if o.output_type == "stream" and o.name == "stderr"]
+    assert not stderr, f"the notebook wrote to stderr: {stderr}"
     pngs = [base64.b64decode(o.data["image/png"]) for o in outs if "image/png" in o.get("data", {})]
     assert len(pngs) == FIGURES, f"{len(pngs)} figures shown, expected {FIGURES}"
     for png in pngs:
