@@ -8,7 +8,7 @@ import pytest
 
 from wavetele import cli
 from wavetele.sim.lockstep import simulate
-from wavetele.study import runs as study_runs
+from wavetele.study import task as study_task
 from wavetele.study.command import StudyConfig, run_study
 
 pytestmark = pytest.mark.timeout(120)
@@ -94,7 +94,7 @@ def test_a_study_writes_its_report_and_a_rerun_simulates_nothing(write_spec, tmp
     assert "| mode \\ b | 2 | 10 |" in (tmp_path / "out" / "headline.md").read_text(encoding="utf-8")
     assert len(json.loads((tmp_path / "out" / "results.json").read_text(encoding="utf-8"))) == 4
 
-    monkeypatch.setattr(study_runs, "simulate", _no_simulation)
+    monkeypatch.setattr(study_task, "simulate", _no_simulation)
     second = run_study(cfg)
     assert second.outcome is not None and (second.outcome.simulated, second.outcome.reused) == (0, 4)
     assert not second.outcome.failures
@@ -109,11 +109,11 @@ def test_a_failed_run_is_reported_not_stored_and_retried(write_spec, tmp_path, m
             raise RuntimeError("the power scheme broke")
         return simulate(sc)
 
-    monkeypatch.setattr(study_runs, "simulate", power_breaks)
+    monkeypatch.setattr(study_task, "simulate", power_breaks)
     broken = run_study(cfg)
     assert broken.outcome is not None and len(broken.outcome.failures) == 2 and broken.outcome.simulated == 2
     assert "*Failed* (mode=power, b=2): RuntimeError: the power scheme broke" in broken.report.read_text(encoding="utf-8")
-    monkeypatch.setattr(study_runs, "simulate", simulate)
+    monkeypatch.setattr(study_task, "simulate", simulate)
     fixed = run_study(cfg)
     assert fixed.outcome is not None and (fixed.outcome.simulated, fixed.outcome.reused, len(fixed.outcome.failures)) == (2, 2, 0)
 

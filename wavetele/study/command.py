@@ -16,11 +16,11 @@ from wavetele import __version__
 from wavetele.analysis.runfiles import json_safe
 from wavetele.common.config import ConfigError, parse_assignment
 from wavetele.common.scenario import MODES
-from wavetele.kit.progress import Progress
 from wavetele.study.plan import Plan, known_estimators, plan, unknown_names
+from wavetele.study.progress import RunProgress
 from wavetele.study.report import headline, section
 from wavetele.study.results import StudyResult
-from wavetele.study.runs import Outcome, run_all, stored_record
+from wavetele.study.runs import Outcome, resolve_scheduler, run_all, stored_record
 from wavetele.study.spec import Study, load_studies
 
 __all__ = ["StudyConfig", "StudySummary", "run_study"]
@@ -34,9 +34,10 @@ class StudyConfig:
     out: Path  # study folder: runs/, report.md, PNGs
     quick: bool = False  # each spec's [quick] variant
     overrides: tuple[str, ...] = ()  # KEY=VALUE applied to every run (over the spec's)
-    workers: int = os.cpu_count() or 1  # parallel simulations
-    rerun: bool = False  # simulate even the runs already stored
+    workers: int = os.cpu_count() or 1  # worker processes of the local cluster (1: in this process)
+    force: bool = False  # simulate even the runs already stored
     dry_run: bool = False  # plan and count only
+    scheduler: str | None = None  # an existing Dask cluster (tcp://HOST:8786); None: DASK_SCHEDULER_ADDRESS or local
 
 
 @dataclass
@@ -72,14 +73,14 @@ def build_line() -> str:
     return f"modes {', '.join(modes)}; estimators {', '.join(known_estimators())}"
 
 
-def run_study(cfg: StudyConfig, *, progress: Progress | None = None) -> StudySummary:
+def run_study(cfg: StudyConfig, *, progress: RunProgress | None = None) -> StudySummary:
     """Plan every spec (failing before any simulation on a bad one), run what is missing, write the report."""
     t0 = time.monotonic()
     plans = [plan(s) for s in _studies(cfg)]
     if cfg.dry_run:
         return StudySummary(plans, None, None, time.monotonic() - t0)
     runs = [r for p in plans for r in p.runs]
-    outcome = run_all(runs, cfg.out, workers=cfg.workers, rerun=cfg.rerun, progress=progress)
+    outcome = run_all(runs, cfg.out, workers=cfg.workers, force=cfg.force, scheduler=cfg.scheduler, progress=progress)
     if progress is not None:
         progress.done()
     results = [StudyResult.collect(p, cfg.out, outcome.records, outcome.failures) for p in plans]
@@ -97,9 +98,9 @@ def _write_report(cfg: StudyConfig, results: list[StudyResult], outcome: Outcome
         "# wavetele study" + (f": {results[0].plan.study.title}" if len(results) == 1 else ""),
         "",
         f"Produced by `{command_line(cfg)}` (wavetele {__version__}, {time.strftime('%Y-%m-%d %H:%M')}); the same command",
-        "regenerates it, reusing the runs stored under `runs/` and simulating only missing ones (`--rerun` redoes all).",
+        "regenerates it, reusing the runs stored under `runs/` and simulating only missing ones (`--force` redoes all).",
         "",
-        f"{n_runs} distinct runs: {outcome.simulated} simulated now on {cfg.workers} processes, {outcome.reused} reused, "
+        f"{n_runs} distinct runs: {outcome.simulated} simulated now on {outcome.where}, {outcome.reused} reused, "
         f"{len(outcome.failures)} failed; {elapsed_s / 60:.1f} min. This build: {build_line()}.",
         "",
         "Metrics are defined in `common/metrics.py` (tracking RMSE, stable, channel energy, delay identification) and",
@@ -143,10 +144,11 @@ def main(args: argparse.Namespace) -> int:
         quick=args.quick,
         overrides=tuple(args.set),
         workers=max(1, args.workers),
-        rerun=args.rerun,
+        force=args.force,
         dry_run=args.dry_run,
+        scheduler=args.scheduler,
     )
-    summary = run_study(cfg, progress=Progress("study", enabled=not args.quiet and not args.dry_run))
+    summary = run_study(cfg, progress=RunProgress("study", enabled=not args.quiet and not args.dry_run))
     if cfg.dry_run:
         _print_plan(cfg, summary.plans)
         return 0
@@ -162,9 +164,9 @@ def _print_plan(cfg: StudyConfig, plans: list[Plan]) -> None:
     for p in plans:
         new = [r for r in p.runs if r.key not in seen]
         seen.update(r.key for r in new)
-        todo = [r for r in new if cfg.rerun or stored_record(cfg.out, r) is None]
-        est = sum(r.duration_s for r in todo) / SIM_SPEED_X / cfg.workers
+        todo = [r for r in new if cfg.force or stored_record(cfg.out, r) is None]
+        local = resolve_scheduler(cfg.scheduler) is None
+        where = f"on {cfg.workers}" if local else "on one core; divide by the cluster's worker count"
+        est = sum(r.duration_s for r in todo) / SIM_SPEED_X / (cfg.workers if local else 1)
         left = "".join(f"; left out {axis}={label}" for axis, label, _ in p.left_out)
-        print(
-            f"{p.study.name:16s} {len(p.runs):4d} runs, {len(todo):4d} to simulate (≈ {est / 60:.1f} min on {cfg.workers}){left}"
-        )
+        print(f"{p.study.name:16s} {len(p.runs):4d} runs, {len(todo):4d} to simulate (≈ {est / 60:.1f} min {where}){left}")

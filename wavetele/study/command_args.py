@@ -1,11 +1,13 @@
 """``wavetele study``: run a grid of scenarios in the lockstep simulator, then write a report of tables and figures.
 
-SPEC is a study spec (TOML; format in ``wavetele/study_spec.py``) or a shipped one by name:
+SPEC is a study spec (TOML; format in ``wavetele/study/spec.py``) or a shipped one by name:
 ``modes``, ``stability-map``, ``delay-rate``, ``estimators``, ``loss``, ``loss-bursts``, or ``all``
-(every one). Each run's result is stored under ``OUT/runs/<key>/``, so an interrupted or
-repeated study simulates only what is missing; ``OUT/report.md`` (with its PNGs),
-``OUT/headline.md`` and ``OUT/results.json`` are rewritten every time. ``--quick`` runs each
-spec's small variant.
+(every one). Each run is a Dask task: on a local cluster of ``--workers`` processes by default,
+or on an existing cluster (``--scheduler tcp://HOST:8786`` or ``DASK_SCHEDULER_ADDRESS``).
+Each run's result is stored under ``OUT/runs/<key>/``, the key hashing the effective scenario
+(with the files it names) and the code, so an interrupted or repeated study simulates only what
+is missing or changed; ``OUT/report.md`` (with its PNGs), ``OUT/headline.md`` and
+``OUT/results.json`` are rewritten every time. ``--quick`` runs each spec's small variant.
 """
 
 from __future__ import annotations
@@ -26,8 +28,20 @@ def register(sub) -> None:
     p.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario key in every run (over the grid)"
     )
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel simulations (default: all cores)")
-    p.add_argument("--rerun", action="store_true", help="simulate every run again, even those already stored")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="worker processes of the local Dask cluster (default: all cores; 1: in this process)",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on an existing Dask cluster, e.g. tcp://HOST:8786 (default: $DASK_SCHEDULER_ADDRESS, else a local cluster)",
+    )
+    p.add_argument(
+        "--force", "--rerun", dest="force", action="store_true", help="simulate every run again, even those already stored"
+    )
     p.add_argument("--dry-run", action="store_true", help="only plan: print the runs per spec, stored and to simulate")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=LazyCommand("wavetele.study.command:main"))

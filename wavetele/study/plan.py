@@ -1,9 +1,12 @@
 """From a study to its runs: the grid's product, each run's scenario checked before anything is simulated.
 
-A run is named by a hash of its *effective overrides*: the base scenario's name and, for
-every key the spec sets, the value the built scenario holds there (so ``60`` and ``60.0``,
-or a table written with and without its defaults, are the same run). Two specs, or two
-invocations, that ask for the same run share its stored result.
+A run is named by a hash of its *effective scenario* (the base with every override applied,
+as canonical text, with the contents of every file it names: traces, histograms, σ tables)
+and of the code that runs it (:mod:`wavetele.study.codehash`); so ``60`` and ``60.0``, or a
+table written with and without its defaults, are the same run, and an edited base scenario,
+trace or control law is a new one. Two specs, or two invocations, that ask for the same run
+share its stored result. The report still shows each run's *effective overrides*: for every
+key the spec sets, the value the built scenario holds there.
 
 Modes and estimators are taken by name from the spec and checked against this build
 (``common.scenario.MODES``, the scheme registry, ``make_estimator``): another engineer's new
@@ -15,9 +18,7 @@ from __future__ import annotations
 
 import copy
 import functools
-import hashlib
 import itertools
-import json
 import typing
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -25,7 +26,9 @@ from typing import Any
 from wavetele.common.config import ConfigError, set_dotted, to_dict
 from wavetele.common.identification import IdentificationConfig, make_estimator
 from wavetele.common.scenario import MODES, Scenario, load_scenario, scenario_from_dict
+from wavetele.study.codehash import code_hash
 from wavetele.study.spec import Output, Study
+from wavetele.study.task import run_key, scenario_text
 
 __all__ = ["Plan", "Run", "build_scenario", "known_estimators", "plan", "selected", "unknown_names"]
 
@@ -38,9 +41,11 @@ class Run:
     coords: dict[str, str]  # axis name → case label
     scenario: str  # base scenario (shipped name or absolute path)
     overrides: dict[str, Any]  # effective: dotted key → value as the scenario holds it
-    key: str  # hash naming the stored result
+    key: str  # hash of the effective scenario (with its files' contents) and the code: names the stored result
     duration_s: float  # simulated time (for estimates)
     keep_series: bool = False  # a traces output shows this run
+    text: str = ""  # the effective scenario, canonical JSON (files as file:<sha256>/<name>): what a worker runs
+    files: tuple[tuple[str, str], ...] = ()  # (sha256, path here) of every file the scenario names
 
 
 @dataclass
@@ -104,7 +109,7 @@ def unknown_names(overrides: dict[str, Any]) -> list[str]:
     return problems
 
 
-def _effective(sc: Scenario, scenario: str, overrides: dict[str, Any]) -> tuple[dict[str, Any], str]:
+def _effective(sc: Scenario, overrides: dict[str, Any]) -> dict[str, Any]:
     data = sc.to_dict()
     effective = {}
     for key in sorted(overrides):
@@ -112,8 +117,7 @@ def _effective(sc: Scenario, scenario: str, overrides: dict[str, Any]) -> tuple[
         for part in key.split("."):
             node = node.get(part) if isinstance(node, dict) else None
         effective[key] = overrides[key] if node is None else node
-    text = json.dumps({"scenario": scenario, "set": effective}, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
-    return effective, hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+    return effective
 
 
 def _shows_series(outputs: tuple[Output, ...], coords: dict[str, str]) -> bool:
@@ -135,11 +139,15 @@ def plan(study: Study) -> Plan:
         overrides.update(study.forced)
         found = unknown_names(overrides)
         sc = None
+        text, files = "", {}
         if not found:
             try:
                 sc = build_scenario(scenario, overrides, source=f"{scenario} + overrides")
+                text, files = scenario_text(sc)
             except ConfigError as exc:
-                found = [str(exc)]
+                found, sc = [str(exc)], None
+            except OSError as exc:
+                found, sc = [f"cannot read a file the scenario names: {exc}"], None
         if sc is None:
             optional = [(a.name, c) for a, c in zip(study.axes, cases, strict=True) if c.optional]
             if optional:
@@ -149,9 +157,18 @@ def plan(study: Study) -> Plan:
                 for p in found:
                     problems.setdefault(p, where)
             continue
-        effective, key = _effective(sc, scenario, overrides)
         out.runs.append(
-            Run(study.name, coords, scenario, effective, key, sc.run.duration_s, _shows_series(study.outputs, coords))
+            Run(
+                study.name,
+                coords,
+                scenario,
+                _effective(sc, overrides),
+                run_key(code_hash(), text),
+                sc.run.duration_s,
+                _shows_series(study.outputs, coords),
+                text,
+                tuple(sorted(files.items())),
+            )
         )
     if problems:
         listed = [f"{p} (first in run {w})" for p, w in list(problems.items())[:MAX_LISTED_PROBLEMS]]

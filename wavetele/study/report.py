@@ -157,7 +157,8 @@ def section(res: StudyResult, folder: Path) -> list[str]:
     for axis, label, why in res.plan.left_out:
         lines += [f"*Left out* ({axis} = {label}): {why}", ""]
     for run, error in res.failed:
-        lines += [f"*Failed* ({', '.join(f'{k}={v}' for k, v in run.coords.items())}): {error}", ""]
+        where = f" (scenario and traceback: `runs/{run.key}/error.txt`)" if error != "not run" else ""
+        lines += [f"*Failed* ({', '.join(f'{k}={v}' for k, v in run.coords.items())}): {error}{where}", ""]
     for out in study.outputs:
         lines += render_output(res, out, folder)
     return lines

@@ -1,37 +1,59 @@
-"""Running a study's runs in parallel and keeping each result under ``DIR/runs/<key>/``, so a rerun resumes.
+"""Running a study's runs as Dask tasks and keeping each result under ``DIR/runs/<key>/``, so a rerun resumes.
 
-A run's record (``run.json``: base scenario, effective overrides, metrics, packet counts,
-wall time) is written atomically when the run ends; a run whose record exists is not
-simulated again (unless ``rerun``). An interrupted study loses only the runs in flight.
-Runs go to worker processes started with ``spawn`` (nothing inherited but the arguments),
-one per core by default; a failing run is reported and not stored, so the next
-invocation retries it.
+A run's key hashes its effective scenario (with the contents of the files it names) and the
+code (:mod:`wavetele.study.plan`, :mod:`wavetele.study.codehash`). Its record (``run.json``:
+base scenario, effective overrides, metrics, packet counts, wall time) is written atomically
+by this process when the run's result comes back; a run whose record exists is not simulated
+again (unless ``force``), so an interrupted study loses only the runs in flight and a
+changed scenario reruns only what changed.
+
+Where the runs go: an existing Dask cluster (``scheduler``, or Dask's own
+``DASK_SCHEDULER_ADDRESS`` / ``scheduler-address`` setting), else a local cluster of
+``workers`` single-threaded worker processes (the simulator is pure Python: threads would
+share one GIL), else, with ``workers=1``, this process (debugging, profiling). Each task is
+:func:`wavetele.study.task.run_task` of a :class:`~wavetele.study.task.RunTask` that carries
+the scenario text and its files, so workers share no filesystem with the client. A worker
+whose code hash differs is refused; a run that raises is reported with its scenario and
+traceback (``runs/<key>/error.txt``), not stored, and retried by the next invocation. A worker
+lost mid-run is Dask's to handle: the scheduler gives its tasks to another worker.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import time
-from collections.abc import Callable
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+import sys
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from wavetele.analysis.runfiles import json_safe, load_npz, save_series
-from wavetele.common.metrics import compute_metrics
-from wavetele.common.metrics_extended import extended_metrics
-from wavetele.sim.lockstep import simulate
-from wavetele.study.formatting import TRACE_EVERY, TRACE_FIELDS
-from wavetele.study.plan import Run, build_scenario
+from wavetele.common.config import ConfigError
+from wavetele.study.codehash import code_hash
+from wavetele.study.plan import Run
+from wavetele.study.progress import RunProgress
+from wavetele.study.task import RunTask, file_digest, run_task, worker_code
 
-__all__ = ["Outcome", "execute", "load_series", "run_all", "run_dir", "stored_record"]
+__all__ = [
+    "Outcome",
+    "load_series",
+    "make_task",
+    "resolve_scheduler",
+    "run_all",
+    "run_dir",
+    "stored_record",
+    "workers_with_this_code",
+]
 
 RECORD = "run.json"
 SERIES = "series.npz"
+ERROR = "error.txt"
+WAIT_FOR_WORKERS_S = 60.0  # an existing cluster with no worker after this long is an error, not a hang
 
 
 def run_dir(out: Path, key: str) -> Path:
@@ -55,87 +77,177 @@ def load_series(out: Path, key: str) -> dict[str, np.ndarray]:
     return load_npz(run_dir(out, key) / SERIES)[0]
 
 
-def _trace(series: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    return {
-        k: v[::TRACE_EVERY].astype(np.float32)  # plots need no more, and the study folder stays small
-        for k, v in series.items()
-        if k in TRACE_FIELDS or k.rsplit(".", 1)[0] in TRACE_FIELDS
-    }
+def make_task(run: Run, code: str | None = None) -> RunTask:
+    """The task of a run, with the contents of the files it names (failing if one changed since planning)."""
+    files = {}
+    for digest, path in run.files:
+        content = Path(path).read_bytes()
+        if file_digest(path) != digest:
+            raise ConfigError(path, "", "changed since the study was planned; run the study again")
+        files[digest] = content
+    return RunTask(run.key, run.text, code or code_hash(), files, run.keep_series)
 
 
-def execute(out: Path, run: Run) -> dict:
-    """Simulate one run, store its record (and its trace if asked), return the record."""
-    sc = build_scenario(run.scenario, run.overrides, source=f"run {run.key}")
-    t0, c0 = time.perf_counter(), time.process_time()
-    result = simulate(sc)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    s = sc.stability
-    metrics = compute_metrics(result.series, mode=sc.control.mode, max_position_m=s.max_position_m, growth_ratio=s.growth_ratio)
-    metrics.update(extended_metrics(result.series, sc))
-    metrics["wall_s"] = wall
-    metrics["cpu_s"] = cpu
+def _store(out: Path, run: Run, result: dict) -> dict:
     record = json_safe(
-        {"key": run.key, "scenario": run.scenario, "overrides": run.overrides, "metrics": metrics, "packets": result.packets}
+        {
+            "key": run.key,
+            "scenario": run.scenario,
+            "overrides": run.overrides,
+            "metrics": result["metrics"],
+            "packets": result["packets"],
+        }
     )
     d = run_dir(out, run.key)
     d.mkdir(parents=True, exist_ok=True)
-    if run.keep_series:
-        save_series(d / SERIES, _trace(result.series), {"key": run.key})
+    if run.keep_series and result.get("series") is not None:
+        save_series(d / SERIES, result["series"], {"key": run.key})
     tmp = d / f"{RECORD}.{os.getpid()}.tmp"
     tmp.write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
     tmp.replace(d / RECORD)
+    (d / ERROR).unlink(missing_ok=True)
     return record
+
+
+def _describe(run: Run) -> str:
+    coords = ", ".join(f"{k}={v}" for k, v in run.coords.items())
+    sets = "; ".join(f"{k} = {json.dumps(v, ensure_ascii=False)}" for k, v in run.overrides.items())
+    return f"run {run.key} of study {run.study} ({coords}): scenario {run.scenario} with {sets or 'no overrides'}"
+
+
+def _store_failure(out: Path, run: Run, error: str) -> None:
+    d = run_dir(out, run.key)
+    d.mkdir(parents=True, exist_ok=True)
+    (d / ERROR).write_text(f"{_describe(run)}\n\neffective scenario:\n{run.text}\n\n{error.rstrip()}\n", encoding="utf-8")
 
 
 @dataclass
 class Outcome:
     records: dict[str, dict] = field(default_factory=dict)  # key → record
-    failures: dict[str, str] = field(default_factory=dict)  # key → error
+    failures: dict[str, str] = field(default_factory=dict)  # key → the error's last line
+    tracebacks: dict[str, str] = field(default_factory=dict)  # key → the whole traceback (also in runs/<key>/error.txt)
     simulated: int = 0
     reused: int = 0
+    where: str = "this process"  # what ran them: this process, a local cluster of N workers, tcp://…
+
+
+def resolve_scheduler(scheduler: str | None) -> str | None:
+    """The cluster to use: the one asked for, else Dask's ``scheduler-address`` (``DASK_SCHEDULER_ADDRESS``), else none."""
+    if scheduler:
+        return scheduler
+    env = os.environ.get("DASK_SCHEDULER_ADDRESS")
+    if env:
+        return env
+    import dask
+
+    return dask.config.get("scheduler-address", None) or None
+
+
+def workers_with_this_code(client: Any, code: str) -> tuple[list[str], list[str]]:
+    """The addresses of the cluster's workers that run this code, and the others; raises naming them if none does."""
+    client.wait_for_workers(1, timeout=WAIT_FOR_WORKERS_S)
+    seen: dict[str, dict[str, str]] = client.run(worker_code)
+    good = [addr for addr, w in seen.items() if w["code"] == code]
+    bad = [f"{addr} ({w['host']} pid {w['pid']}: code {w['code']})" for addr, w in seen.items() if w["code"] != code]
+    if not good:
+        raise ConfigError(
+            "--scheduler",
+            str(client.scheduler.address),
+            f"no worker runs this wavetele code ({code}); refused: {', '.join(bad)}. Install the same source on every worker",
+        )
+    if bad:
+        print(f"wavetele study: refusing workers that run other code than {code}: {', '.join(bad)}", file=sys.stderr)
+    return good, bad
+
+
+@contextmanager
+def _client(scheduler: str | None, workers: int) -> Iterator[tuple[Any, str]]:
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        with Client(scheduler, timeout=WAIT_FOR_WORKERS_S) as client:
+            yield client, scheduler
+        return
+    cluster = LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,  # the simulator holds the GIL: one run per process
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+    )
+    with cluster, Client(cluster) as client:
+        yield client, f"a local Dask cluster of {workers} worker processes"
+
+
+def _dask(tasks: list[RunTask], scheduler: str | None, workers: int, done: Callable[[dict], None]) -> str:
+    from distributed import as_completed
+
+    code = tasks[0].code
+    with _client(scheduler, workers) as (client, where):
+        good, bad = workers_with_this_code(client, code)
+        pinned = {"workers": good, "allow_other_workers": False} if bad else {}
+        token = uuid.uuid4().hex[:8]
+        futures = {client.submit(run_task, t, key=f"wavetele-run-{t.key}-{token}", pure=False, **pinned): t for t in tasks}
+        for fut in as_completed(futures):
+            try:
+                result = fut.result()
+            except Exception as exc:  # lost on every worker it was given to, or not deserialisable: the run failed
+                result = {"key": futures[fut].key, "error": f"{type(exc).__name__}: {exc} (on the cluster)"}
+            done(result)
+            fut.release()
+    return where
 
 
 def run_all(
-    runs: list[Run], out: Path, *, workers: int, rerun: bool = False, progress: Callable[[float, str], None] | None = None
+    runs: list[Run],
+    out: Path,
+    *,
+    workers: int,
+    force: bool = False,
+    scheduler: str | None = None,
+    progress: RunProgress | None = None,
 ) -> Outcome:
-    """Every run's record: stored ones reused, the others simulated over ``workers`` processes."""
+    """Every run's record: stored ones reused, the others simulated (see the module's docstring for where)."""
     result = Outcome()
     todo: dict[str, Run] = {}
     for run in runs:
         if run.key in result.records or run.key in todo:
             continue
-        stored = None if rerun else stored_record(out, run)
+        stored = None if force else stored_record(out, run)
         if stored is None:
             todo[run.key] = run
         else:
             result.records[run.key] = stored
             result.reused += 1
-    total = len(todo)
+    if progress is not None:
+        progress.start(len(todo), result.reused)
 
-    def finished(key: str, record: dict | None, error: str | None) -> None:
-        if record is not None:
-            result.records[key] = record
-            result.simulated += 1
+    def finished(res: dict) -> None:
+        run = todo[res["key"]]
+        if "error" in res:
+            error = res["error"].rstrip()
+            result.failures[run.key] = error.splitlines()[-1] if error else "failed"
+            result.tracebacks[run.key] = error
+            _store_failure(out, run, error)
+            message = f"FAILED {_describe(run)}\n{error}\n(also in {run_dir(out, run.key) / ERROR})"
+            if progress is not None:
+                progress.log(message)
+            else:
+                print(message, file=sys.stderr)
         else:
-            result.failures[key] = error or "failed"
+            result.records[run.key] = _store(out, run, res)
+            result.simulated += 1
         if progress is not None:
-            done = result.simulated + len(result.failures)
-            progress(done / total, f"{done}/{total} runs ({result.reused} stored, {len(result.failures)} failed)")
+            progress.update(result.simulated, len(result.failures))
 
-    if workers <= 1 or total <= 1:
-        for key, run in todo.items():
-            try:
-                finished(key, execute(out, run), None)
-            except Exception as exc:  # a broken run must not stop the study; it is reported
-                finished(key, None, f"{type(exc).__name__}: {exc}")
+    if not todo:
         return result
-    with ProcessPoolExecutor(max_workers=min(workers, total), mp_context=get_context("spawn")) as pool:
-        futures: dict[Future, str] = {pool.submit(execute, out, run): key for key, run in todo.items()}
-        try:
-            for f in as_completed(futures):
-                exc = f.exception()
-                finished(futures[f], None if exc else f.result(), f"{type(exc).__name__}: {exc}" if exc else None)
-        except KeyboardInterrupt:
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
+    code = code_hash()
+    tasks = [make_task(run, code) for run in todo.values()]
+    scheduler = resolve_scheduler(scheduler)
+    if scheduler is None and (workers <= 1 or len(tasks) == 1):
+        for task in tasks:
+            finished(run_task(task))
+        return result
+    result.where = _dask(tasks, scheduler, min(workers, len(tasks)), finished)
     return result
