@@ -19,13 +19,14 @@ from __future__ import annotations
 import copy
 import functools
 import itertools
+import os
 import typing
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 from wavetele.common.config import ConfigError, set_dotted, to_dict
 from wavetele.common.identification import IdentificationConfig, make_estimator
-from wavetele.common.scenario import MODES, Scenario, load_scenario, scenario_from_dict
+from wavetele.common.scenario import MODES, Scenario, load_scenario, scenario_from_dict, scenario_path
 from wavetele.study.codehash import code_hash
 from wavetele.study.spec import Output, Study
 from wavetele.study.task import run_key, scenario_text
@@ -61,8 +62,17 @@ def selected(coords: dict[str, str], where: dict[str, tuple[str, ...]]) -> bool:
 
 
 @functools.cache
-def _base(name: str) -> dict:
+def _base_cached(name: str, mtime_ns: int, size: int) -> dict:
     return to_dict(load_scenario(name))
+
+
+def _base(name: str) -> dict:
+    """The base scenario as a dict, read again when its file changes (an edited base is a new run)."""
+    try:
+        st = os.stat(scenario_path(name))
+    except OSError:
+        return _base_cached(name, 0, 0)  # load_scenario says what is wrong
+    return _base_cached(name, st.st_mtime_ns, st.st_size)
 
 
 def build_scenario(scenario: str, overrides: dict[str, Any], *, source: str = "study") -> Scenario:
