@@ -228,6 +228,12 @@ def _stack(args: argparse.Namespace) -> list[dict]:
     return summary_rows(runs)
 
 
+def _study(args: argparse.Namespace) -> list[dict]:
+    from wavetele.bench.study import study_executors
+
+    return study_executors()
+
+
 def _latency(args: argparse.Namespace) -> list[dict]:
     from wavetele.bench.stack import one_way_latency
 
@@ -244,6 +250,7 @@ _RUNNERS: dict[str, Callable[[argparse.Namespace], list[dict] | dict[str, list[d
     "writer": _writer,
     "recorder": _recorder,
     "replay": _replay,
+    "study": _study,
 }
 _RELEASE = [
     ("direction", "direction", "s"),
@@ -304,6 +311,20 @@ _LAYOUT = {
             ("error_us_p50", "p50", ".0f"),
             ("error_us_p99", "p99", ".0f"),
             ("error_us_max", "max", ".0f"),
+        ],
+    ),
+    "study": (
+        "Study executors: the same runs (paper-fig9, 4 s at 1 kHz each), medians; startup = start, warm-up and shutdown",
+        [
+            ("executor", "executor", "s"),
+            ("workers", "workers", "d"),
+            ("runs", "runs", "d"),
+            ("wall_s", "wall [s]", ".2f"),
+            ("runs_per_s", "runs/s", ".2f"),
+            ("over_pool", "× pool", ".2f"),
+            ("startup_s", "startup [s]", ".2f"),
+            ("steady_runs_per_s", "runs/s after startup", ".2f"),
+            ("task_overhead_ms", "overhead/task [ms]", ".1f"),
         ],
     ),
     "sim": (

@@ -8,7 +8,9 @@ re-correlation vs FFT), ``sim`` (simulator speed as a multiple of real time), ``
 (master and slave loop lateness at 1 kHz with netem and the recorder running, and the same
 without the recorder), ``latency`` (one-way latency through the stack vs raw Zenoh),
 ``netem`` (release lateness and model cost), ``writer`` (the recorder's MCAP writer vs
-mcap's), ``recorder`` (throughput limit, CPU per message), ``replay`` (timing error).
+mcap's), ``recorder`` (throughput limit, CPU per message), ``replay`` (timing error), ``study``
+(runs per second and per-task overhead of the study's executors: this process, the process pool
+it used before, a local Dask cluster, a TCP Dask cluster on 127.0.0.1; 1 and 2 workers).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from wavetele.kit.lazy import LazyCommand
 
 __all__ = ["SECTIONS", "register"]
 
-SECTIONS = ("id", "sim", "stack", "loops", "latency", "netem", "writer", "recorder", "replay")
+SECTIONS = ("id", "sim", "stack", "loops", "latency", "netem", "writer", "recorder", "replay", "study")
 
 
 def register(sub) -> None:

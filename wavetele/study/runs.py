@@ -41,11 +41,13 @@ from wavetele.study.task import RunTask, file_digest, run_task, worker_code
 
 __all__ = [
     "Outcome",
+    "dask_client",
     "load_series",
     "make_task",
     "resolve_scheduler",
     "run_all",
     "run_dir",
+    "run_on_client",
     "stored_record",
     "workers_with_this_code",
 ]
@@ -53,7 +55,8 @@ __all__ = [
 RECORD = "run.json"
 SERIES = "series.npz"
 ERROR = "error.txt"
-WAIT_FOR_WORKERS_S = 60.0  # an existing cluster with no worker after this long is an error, not a hang
+WAIT_FOR_WORKERS_S = 60.0
+WORKER_PROFILER = "distributed.worker.profile.enabled"  # off on our workers (DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False)  # an existing cluster with no worker after this long is an error, not a hang
 
 
 def run_dir(out: Path, key: str) -> Path:
@@ -161,41 +164,45 @@ def workers_with_this_code(client: Any, code: str) -> tuple[list[str], list[str]
 
 
 @contextmanager
-def _client(scheduler: str | None, workers: int) -> Iterator[tuple[Any, str]]:
+def dask_client(scheduler: str | None, workers: int) -> Iterator[tuple[Any, str]]:
+    """A client of ``scheduler``'s cluster, or of a local cluster of ``workers`` processes; and a phrase saying which."""
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler:
         with Client(scheduler, timeout=WAIT_FOR_WORKERS_S) as client:
             yield client, scheduler
         return
-    cluster = LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,  # the simulator holds the GIL: one run per process
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address=None,
-    )
+    # the workers' statistical profiler samples the running thread every 10 ms: on the pure-Python
+    # simulator it cost 20-30 % more CPU per run (docs/benchmarks.md); the nannies pass this to their workers
+    with dask.config.set({WORKER_PROFILER: False}):
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,  # the simulator holds the GIL: one run per process
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",  # Dask's HTTP server always listens; on a free loopback port, not :8787
+            scheduler_kwargs={"dashboard": False},
+        )
     with cluster, Client(cluster) as client:
         yield client, f"a local Dask cluster of {workers} worker processes"
 
 
-def _dask(tasks: list[RunTask], scheduler: str | None, workers: int, done: Callable[[dict], None]) -> str:
+def run_on_client(client: Any, tasks: list[RunTask], done: Callable[[dict], None]) -> None:
+    """Run the tasks on the client's cluster (on the workers with this code), calling ``done`` with each result."""
     from distributed import as_completed
 
-    code = tasks[0].code
-    with _client(scheduler, workers) as (client, where):
-        good, bad = workers_with_this_code(client, code)
-        pinned = {"workers": good, "allow_other_workers": False} if bad else {}
-        token = uuid.uuid4().hex[:8]
-        futures = {client.submit(run_task, t, key=f"wavetele-run-{t.key}-{token}", pure=False, **pinned): t for t in tasks}
-        for fut in as_completed(futures):
-            try:
-                result = fut.result()
-            except Exception as exc:  # lost on every worker it was given to, or not deserialisable: the run failed
-                result = {"key": futures[fut].key, "error": f"{type(exc).__name__}: {exc} (on the cluster)"}
-            done(result)
-            fut.release()
-    return where
+    good, bad = workers_with_this_code(client, tasks[0].code)
+    pinned = {"workers": good, "allow_other_workers": False} if bad else {}
+    token = uuid.uuid4().hex[:8]
+    futures = {client.submit(run_task, t, key=f"wavetele-run-{t.key}-{token}", pure=False, **pinned): t for t in tasks}
+    for fut in as_completed(futures):
+        try:
+            result = fut.result()
+        except Exception as exc:  # lost on every worker it was given to, or not deserialisable: the run failed
+            result = {"key": futures[fut].key, "error": f"{type(exc).__name__}: {exc} (on the cluster)"}
+        done(result)
+        fut.release()
 
 
 def run_all(
@@ -249,5 +256,6 @@ def run_all(
         for task in tasks:
             finished(run_task(task))
         return result
-    result.where = _dask(tasks, scheduler, min(workers, len(tasks)), finished)
+    with dask_client(scheduler, min(workers, len(tasks))) as (client, result.where):
+        run_on_client(client, tasks, finished)
     return result

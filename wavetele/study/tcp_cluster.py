@@ -23,6 +23,7 @@ __all__ = ["TcpCluster", "free_port", "tcp_cluster"]
 
 HOST = "127.0.0.1"
 READY_TIMEOUT_S = 60.0
+_NO_DASHBOARD = ("--no-dashboard", "--dashboard-address", f"{HOST}:0")  # its HTTP server still listens: not on :8787
 
 
 def free_port() -> int:
@@ -85,13 +86,14 @@ def tcp_cluster(n_workers: int, *, log: Path | None = None) -> Iterator[TcpClust
     out = open(log, "ab") if log else subprocess.DEVNULL  # noqa: SIM115 — closed below, after the processes
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     env.pop("DASK_SCHEDULER_ADDRESS", None)
+    env["DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED"] = "False"  # as docs/study-howto.md advises for study workers
     common = {"stdout": out, "stderr": out, "start_new_session": True, "env": env}
     cli = _dask_cli()
-    scheduler = subprocess.Popen([*cli, "scheduler", "--host", HOST, "--port", str(port), "--no-dashboard"], **common)
+    scheduler = subprocess.Popen([*cli, "scheduler", "--host", HOST, "--port", str(port), *_NO_DASHBOARD], **common)
     cluster = TcpCluster(address, scheduler)
     try:
         for i in range(n_workers):
-            argv = [*cli, "worker", address, "--host", HOST, "--nthreads", "1", "--no-nanny", "--no-dashboard"]
+            argv = [*cli, "worker", address, "--host", HOST, "--nthreads", "1", "--no-nanny", *_NO_DASHBOARD]
             cluster.workers.append(subprocess.Popen([*argv, "--name", f"w{i}", "--death-timeout", "60"], **common))
         _wait_for(address, n_workers, [scheduler, *cluster.workers])
         yield cluster

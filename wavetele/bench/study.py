@@ -1,0 +1,159 @@
+"""The study executors side by side: runs per second and the cost of each task, on the same runs in one sitting.
+
+Executors: one process (``--workers 1``), the process pool the study used before Dask
+(``ProcessPoolExecutor``, spawn, started per study as it was), a local Dask cluster (the
+default, started per study: :func:`wavetele.study.runs.dask_client`), and an existing TCP
+cluster on 127.0.0.1 (``dask scheduler`` + ``dask worker`` processes, started once, the way a
+cluster is used; a study only connects). Each with 1 and 2 worker processes, the blocks
+interleaved so every executor sees the same load; medians over ``repeats``.
+
+Every task is :func:`wavetele.study.task.run_task` of a real run (paper-fig9, each with its own
+seed), as a study sends it. Columns: ``startup`` is what a study pays before its first run
+(start the pool or cluster, or connect, and one near-empty run per worker so each has imported
+the simulator) plus the shutdown after its last; ``runs/s`` counts it, ``runs/s after
+startup`` does not. Per-task overhead: the wall time of ``tiny`` near-empty runs (10 ms of
+simulated time) on the started executor, times its workers, over their number, minus the same
+run's cost in one process: what scheduling, transfer and result handling add to each task.
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import AbstractContextManager, ExitStack, contextmanager
+from dataclasses import replace
+from multiprocessing import get_context
+
+from wavetele.common.scenario import load_scenario
+from wavetele.study.codehash import code_hash
+from wavetele.study.runs import dask_client, run_on_client
+from wavetele.study.task import RunTask, run_key, run_task, scenario_text
+from wavetele.study.tcp_cluster import tcp_cluster
+
+Run = Callable[[list[RunTask]], None]  # runs tasks on a started executor
+
+__all__ = ["study_executors", "tasks"]
+
+
+def tasks(n: int, duration_s: float, *, base: str = "paper-fig9", first_seed: int = 0) -> list[RunTask]:
+    """``n`` distinct runs of ``base`` (seeds ``first_seed``…), as the study would send them."""
+    sc = load_scenario(base)
+    code = code_hash()
+    out = []
+    for seed in range(first_seed, first_seed + n):
+        s = replace(sc, run=replace(sc.run, duration_s=duration_s, seed=seed))
+        text, files = scenario_text(s)
+        assert not files
+        out.append(RunTask(run_key(code, text), text, code))
+    return out
+
+
+def _check(results: list[dict], n: int) -> None:
+    bad = [r.get("error") for r in results if "error" in r]
+    assert not bad and len(results) == n, bad[:1]
+
+
+def _sequential(ts: list[RunTask]) -> list[dict]:
+    return [run_task(t) for t in ts]
+
+
+@contextmanager
+def _in_process(workers: int) -> Iterator[Run]:
+    """One process running the runs one after another (``--workers 1``): a fresh one, as a study's would be.
+
+    Not this process: after the first Dask client its event-loop thread keeps running here and takes
+    the GIL from a simulation in the main thread, which a study's own process does not do."""
+    with ProcessPoolExecutor(max_workers=1, mp_context=get_context("spawn")) as one:
+
+        def run(ts: list[RunTask]) -> None:
+            _check(one.submit(_sequential, ts).result(), len(ts))
+
+        yield run
+
+
+@contextmanager
+def _pool(workers: int) -> Iterator[Run]:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+
+        def run(ts: list[RunTask]) -> None:
+            _check([f.result() for f in as_completed([pool.submit(run_task, t) for t in ts])], len(ts))
+
+        yield run
+
+
+def _dask(scheduler: str | None) -> Callable[[int], AbstractContextManager[Run]]:
+    @contextmanager
+    def executor(workers: int) -> Iterator[Run]:
+        with dask_client(scheduler, workers) as (client, _):
+
+            def run(ts: list[RunTask]) -> None:
+                results: list[dict] = []
+                run_on_client(client, ts, results.append)
+                _check(results, len(ts))
+
+            yield run
+
+    return executor
+
+
+def _measure(executor: Callable[[int], AbstractContextManager[Run]], workers: int, work, warm, tiny) -> dict[str, float]:
+    t0 = time.perf_counter()
+    with executor(workers) as run:
+        run(warm)
+        t1 = time.perf_counter()
+        run(work)
+        t2 = time.perf_counter()
+        run(tiny)
+        t3 = time.perf_counter()
+    t4 = time.perf_counter()
+    return {"startup": (t1 - t0) + (t4 - t3), "work": t2 - t1, "tiny": t3 - t2}
+
+
+def study_executors(n_runs: int = 16, duration_s: float = 4.0, repeats: int = 3, tiny: int = 100) -> list[dict]:
+    """One row per executor and worker count: runs/s on ``n_runs`` runs of ``duration_s``, start-up, per-task overhead."""
+    work = tasks(n_runs, duration_s)
+    tiny_runs = tasks(tiny, 0.01, first_seed=1000)
+    with ExitStack() as stack:
+        clusters = {w: stack.enter_context(tcp_cluster(w)).address for w in (1, 2)}
+        kinds: dict[str, Callable[[int], AbstractContextManager[Run]]] = {
+            "in process": _in_process,
+            "process pool (before)": _pool,
+            "dask, local cluster (default)": _dask(None),
+        }
+        configs = (
+            [("in process", 1)] + [(k, w) for w in (1, 2) for k in list(kinds)[1:]] + [("dask, TCP cluster", w) for w in (1, 2)]
+        )
+        walls: dict[tuple[str, int], list[dict[str, float]]] = {c: [] for c in configs}
+        for i in range(repeats):
+            for name, w in configs:
+                print(f"[bench] study: {name}, {w} worker(s), repeat {i + 1}/{repeats}", file=sys.stderr, flush=True)
+                executor = _dask(clusters[w]) if name == "dask, TCP cluster" else kinds[name]
+                warm = tasks(w, 0.001, first_seed=5000 + 10 * i)  # each worker imports the simulator
+                walls[(name, w)].append(_measure(executor, w, work, warm, tiny_runs))
+    med = {c: {k: statistics.median(m[k] for m in ms) for k in ms[0]} for c, ms in walls.items()}
+    in_process_tiny = med[("in process", 1)]["tiny"] / tiny
+    pool_rate = {
+        w: n_runs / (med[("process pool (before)", w)]["work"] + med[("process pool (before)", w)]["startup"]) for w in (1, 2)
+    }
+    rows = []
+    for (name, w), m in med.items():
+        rate = n_runs / (m["work"] + m["startup"])
+        rows.append(
+            {
+                "executor": name,
+                "workers": w,
+                "runs": n_runs,
+                "run_sim_s": duration_s,
+                "wall_s": m["work"] + m["startup"],
+                "runs_per_s": rate,
+                "over_pool": rate / pool_rate[w],
+                "startup_s": m["startup"],
+                "steady_runs_per_s": n_runs / m["work"],
+                "task_overhead_ms": (m["tiny"] * w / tiny - in_process_tiny) * 1e3,
+                "repeats": repeats,
+            }
+        )
+    return rows
