@@ -106,7 +106,9 @@ def test_a_study_on_a_two_worker_cluster_survives_a_killed_worker_and_matches_th
 
 
 def test_a_cluster_whose_workers_run_other_code_is_refused(write_spec, tmp_path, monkeypatch):
-    """The client believes its code is another: every worker differs from it, so nothing may run there."""
+    """The client believes its code is another: every worker differs from it, so nothing may run there.
+
+    The cluster is found through ``DASK_SCHEDULER_ADDRESS``; without it this study would run on a local cluster."""
     spec = write_spec(SPEC.replace("values = [1.0, 3.0, 10.0, 30.0, 75.0]", "values = [10.0]"))
     monkeypatch.setattr(codehash, "code_hash", lambda: "0123456789abcdef")
     from wavetele.study import plan, runs
@@ -116,5 +118,6 @@ def test_a_cluster_whose_workers_run_other_code_is_refused(write_spec, tmp_path,
     from wavetele.common.config import ConfigError
 
     with tcp_cluster(1) as cluster, pytest.raises(ConfigError, match=r"no worker runs this wavetele code \(0123456789abcdef\)"):
-        run_study(StudyConfig(specs=(str(spec),), out=tmp_path / "out", scheduler=cluster.address))
+        monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", cluster.address)  # Dask's convention instead of --scheduler
+        run_study(StudyConfig(specs=(str(spec),), out=tmp_path / "out"))
     assert not list((tmp_path / "out").glob("runs/*/run.json"))

@@ -112,7 +112,7 @@ def _measure(executor: Callable[[int], AbstractContextManager[Run]], workers: in
     return {"startup": (t1 - t0) + (t4 - t3), "work": t2 - t1, "tiny": t3 - t2}
 
 
-def study_executors(n_runs: int = 16, duration_s: float = 4.0, repeats: int = 3, tiny: int = 100) -> list[dict]:
+def study_executors(n_runs: int = 12, duration_s: float = 4.0, repeats: int = 3, tiny: int = 60) -> list[dict]:
     """One row per executor and worker count: runs/s on ``n_runs`` runs of ``duration_s``, start-up, per-task overhead."""
     work = tasks(n_runs, duration_s)
     tiny_runs = tasks(tiny, 0.01, first_seed=1000)
