@@ -231,7 +231,7 @@ def _stack(args: argparse.Namespace) -> list[dict]:
 def _study(args: argparse.Namespace) -> list[dict]:
     from wavetele.bench.study import study_executors
 
-    return study_executors()
+    return study_executors(n_runs=args.study_runs, duration_s=args.study_run_s, repeats=args.study_repeats)
 
 
 def _latency(args: argparse.Namespace) -> list[dict]:
@@ -314,17 +314,21 @@ _LAYOUT = {
         ],
     ),
     "study": (
-        "Study executors: the same runs (paper-fig9, 4 s at 1 kHz each), medians; startup = start, warm-up and shutdown",
+        "Study executors: the same runs (paper-fig9 at 1 kHz), medians; startup = start, warm-up and shutdown",
         [
             ("executor", "executor", "s"),
             ("workers", "workers", "d"),
             ("runs", "runs", "d"),
+            ("run_sim_s", "run [s]", "g"),
             ("wall_s", "wall [s]", ".2f"),
             ("runs_per_s", "runs/s", ".2f"),
             ("over_pool", "× pool", ".2f"),
             ("startup_s", "startup [s]", ".2f"),
             ("steady_runs_per_s", "runs/s after startup", ".2f"),
-            ("task_overhead_ms", "overhead/task [ms]", ".1f"),
+            ("sim_cpu_ms_per_run", "sim CPU/run [ms]", ".0f"),
+            ("cpu_ms_per_run", "CPU/run, all processes [ms]", ".0f"),
+            ("task_overhead_ms", "overhead CPU/task [ms]", ".1f"),
+            ("task_wall_ms", "task wall [ms]", ".1f"),
         ],
     ),
     "sim": (

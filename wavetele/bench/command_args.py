@@ -36,4 +36,9 @@ def register(sub) -> None:
         metavar="DIR",
         help="stack: also run an older checkout (DIR with its own .venv) the same way, side by side",
     )
+    p.add_argument("--study-runs", type=int, default=8, metavar="N", help="study: runs per block (default 8)")
+    p.add_argument("--study-run-s", type=float, default=8.0, metavar="S", help="study: simulated length of each run (default 8)")
+    p.add_argument(
+        "--study-repeats", type=int, default=3, metavar="N", help="study: blocks per executor, interleaved (default 3)"
+    )
     p.set_defaults(func=LazyCommand("wavetele.bench.command:main"))

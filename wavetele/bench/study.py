@@ -11,13 +11,19 @@ Every task is :func:`wavetele.study.task.run_task` of a real run (paper-fig9, ea
 seed), as a study sends it. Columns: ``startup`` is what a study pays before its first run
 (start the pool or cluster, or connect, and one near-empty run per worker so each has imported
 the simulator) plus the shutdown after its last; ``runs/s`` counts it, ``runs/s after
-startup`` does not. Per-task overhead: the wall time of ``tiny`` near-empty runs (10 ms of
-simulated time) on the started executor, times its workers, over their number, minus the same
-run's cost in one process: what scheduling, transfer and result handling add to each task.
+startup`` does not. On a shared machine wall times move with the other jobs' load, CPU times
+much less, so both are given: ``sim CPU/run`` is the median of the simulations' own CPU time as
+each worker measured it (what a worker's other threads take from a run shows there); ``CPU/run``
+is the CPU of every process involved (this one, the pool's or cluster's workers, the TCP
+cluster's scheduler; from ``/proc``) over the block, per run. Per-task overhead: the CPU of all
+those processes for ``tiny`` near-empty runs (10 ms of simulated time) on the started executor,
+minus the same runs' CPU in one process, per run: what scheduling, transfer and result handling
+cost each task (``task wall`` is the wall time per near-empty run and worker, beside it).
 """
 
 from __future__ import annotations
 
+import os
 import statistics
 import sys
 import time
@@ -28,6 +34,7 @@ from dataclasses import replace
 from multiprocessing import get_context
 
 from wavetele.common.scenario import load_scenario
+from wavetele.kit.cpu import cpu_seconds, proc_stat
 from wavetele.study.codehash import code_hash
 from wavetele.study.runs import dask_client, run_on_client
 from wavetele.study.task import RunTask, run_key, run_task, scenario_text
@@ -54,6 +61,10 @@ def tasks(n: int, duration_s: float, *, base: str = "paper-fig9", first_seed: in
 def _check(results: list[dict], n: int) -> None:
     bad = [r.get("error") for r in results if "error" in r]
     assert not bad and len(results) == n, bad[:1]
+    _CPU.extend(r["metrics"]["cpu_s"] for r in results)
+
+
+_CPU: list[float] = []  # the simulations' own CPU time, as each worker measured it (the last block's)
 
 
 def _sequential(ts: list[RunTask]) -> list[dict]:
@@ -99,25 +110,56 @@ def _dask(scheduler: str | None) -> Callable[[int], AbstractContextManager[Run]]
     return executor
 
 
-def _measure(executor: Callable[[int], AbstractContextManager[Run]], workers: int, work, warm, tiny) -> dict[str, float]:
+def _tree(extra: tuple[int, ...]) -> dict[int, float]:
+    """CPU seconds so far of this process, its descendants (pool or local-cluster workers) and ``extra`` pids."""
+    parent: dict[int, int] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit() and (stat := proc_stat(int(entry))) is not None:
+            parent[int(entry)] = int(stat[1][1])
+    pids, todo = set(extra), [os.getpid()]
+    while todo:
+        pid = todo.pop()
+        pids.add(pid)
+        todo += [c for c, pp in parent.items() if pp == pid and c not in pids]
+    return {pid: s for pid in pids if (s := cpu_seconds(pid)) is not None}
+
+
+def _cpu_between(before: dict[int, float], after: dict[int, float]) -> float:
+    return sum(s - before.get(pid, 0.0) for pid, s in after.items())
+
+
+def _measure(
+    executor: Callable[[int], AbstractContextManager[Run]], workers: int, work, warm, tiny, pids: tuple[int, ...]
+) -> dict[str, float]:
     t0 = time.perf_counter()
     with executor(workers) as run:
         run(warm)
-        t1 = time.perf_counter()
+        c1, t1 = _tree(pids), time.perf_counter()
+        _CPU.clear()
         run(work)
-        t2 = time.perf_counter()
+        sim = statistics.median(_CPU)
+        c2, t2 = _tree(pids), time.perf_counter()
         run(tiny)
-        t3 = time.perf_counter()
+        c3, t3 = _tree(pids), time.perf_counter()
     t4 = time.perf_counter()
-    return {"startup": (t1 - t0) + (t4 - t3), "work": t2 - t1, "tiny": t3 - t2}
+    return {
+        "startup": (t1 - t0) + (t4 - t3),
+        "work": t2 - t1,
+        "tiny": t3 - t2,
+        "sim_cpu": sim,
+        "work_cpu": _cpu_between(c1, c2),
+        "tiny_cpu": _cpu_between(c2, c3),
+    }
 
 
-def study_executors(n_runs: int = 12, duration_s: float = 4.0, repeats: int = 3, tiny: int = 60) -> list[dict]:
+def study_executors(n_runs: int = 8, duration_s: float = 8.0, repeats: int = 3, tiny: int = 30) -> list[dict]:
     """One row per executor and worker count: runs/s on ``n_runs`` runs of ``duration_s``, start-up, per-task overhead."""
     work = tasks(n_runs, duration_s)
     tiny_runs = tasks(tiny, 0.01, first_seed=1000)
     with ExitStack() as stack:
-        clusters = {w: stack.enter_context(tcp_cluster(w)).address for w in (1, 2)}
+        started = {w: stack.enter_context(tcp_cluster(w)) for w in (1, 2)}
+        clusters = {w: c.address for w, c in started.items()}
+        cluster_pids = {w: (c.scheduler.pid, *(p.pid for p in c.workers)) for w, c in started.items()}
         kinds: dict[str, Callable[[int], AbstractContextManager[Run]]] = {
             "in process": _in_process,
             "process pool (before)": _pool,
@@ -132,9 +174,10 @@ def study_executors(n_runs: int = 12, duration_s: float = 4.0, repeats: int = 3,
                 print(f"[bench] study: {name}, {w} worker(s), repeat {i + 1}/{repeats}", file=sys.stderr, flush=True)
                 executor = _dask(clusters[w]) if name == "dask, TCP cluster" else kinds[name]
                 warm = tasks(w, 0.001, first_seed=5000 + 10 * i)  # each worker imports the simulator
-                walls[(name, w)].append(_measure(executor, w, work, warm, tiny_runs))
+                pids = cluster_pids[w] if name == "dask, TCP cluster" else ()
+                walls[(name, w)].append(_measure(executor, w, work, warm, tiny_runs, pids))
     med = {c: {k: statistics.median(m[k] for m in ms) for k in ms[0]} for c, ms in walls.items()}
-    in_process_tiny = med[("in process", 1)]["tiny"] / tiny
+    tiny_in_process = med[("in process", 1)]["tiny_cpu"]  # the near-empty runs themselves, no executor
     pool_rate = {
         w: n_runs / (med[("process pool (before)", w)]["work"] + med[("process pool (before)", w)]["startup"]) for w in (1, 2)
     }
@@ -152,7 +195,10 @@ def study_executors(n_runs: int = 12, duration_s: float = 4.0, repeats: int = 3,
                 "over_pool": rate / pool_rate[w],
                 "startup_s": m["startup"],
                 "steady_runs_per_s": n_runs / m["work"],
-                "task_overhead_ms": (m["tiny"] * w / tiny - in_process_tiny) * 1e3,
+                "sim_cpu_ms_per_run": m["sim_cpu"] * 1e3,
+                "cpu_ms_per_run": m["work_cpu"] / n_runs * 1e3,
+                "task_overhead_ms": (m["tiny_cpu"] - tiny_in_process) / tiny * 1e3,
+                "task_wall_ms": m["tiny"] * w / tiny * 1e3,
                 "repeats": repeats,
             }
         )

@@ -56,7 +56,16 @@ RECORD = "run.json"
 SERIES = "series.npz"
 ERROR = "error.txt"
 WAIT_FOR_WORKERS_S = 60.0
-WORKER_PROFILER = "distributed.worker.profile.enabled"  # off on our workers (DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False)  # an existing cluster with no worker after this long is an error, not a hang
+# Dask settings of the local cluster (the nannies pass them on to their workers), measured on 2 cores (docs/benchmarks.md):
+# the workers' statistical profiler samples the running thread every 10 ms, which cost 20–30 % more CPU per run of
+# the pure-Python simulator; the 20 ms event-loop tick and the 0.1–0.5 s monitors kept an idle 2-worker cluster at
+# 0.12 cores, 0.02 with these (a worker's memory is checked every second: runs use tens of MB)
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}  # an existing cluster with no worker after this long is an error, not a hang
 
 
 def run_dir(out: Path, key: str) -> Path:
@@ -173,9 +182,7 @@ def dask_client(scheduler: str | None, workers: int) -> Iterator[tuple[Any, str]
         with Client(scheduler, timeout=WAIT_FOR_WORKERS_S) as client:
             yield client, scheduler
         return
-    # the workers' statistical profiler samples the running thread every 10 ms: on the pure-Python
-    # simulator it cost 20-30 % more CPU per run (docs/benchmarks.md); the nannies pass this to their workers
-    with dask.config.set({WORKER_PROFILER: False}):
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):
         cluster = LocalCluster(
             n_workers=workers,
             threads_per_worker=1,  # the simulator holds the GIL: one run per process

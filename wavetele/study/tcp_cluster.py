@@ -19,6 +19,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from wavetele.study.runs import LOCAL_CLUSTER_CONFIG
+
 __all__ = ["TcpCluster", "free_port", "tcp_cluster"]
 
 HOST = "127.0.0.1"
@@ -86,7 +88,8 @@ def tcp_cluster(n_workers: int, *, log: Path | None = None) -> Iterator[TcpClust
     out = open(log, "ab") if log else subprocess.DEVNULL  # noqa: SIM115 — closed below, after the processes
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     env.pop("DASK_SCHEDULER_ADDRESS", None)
-    env["DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED"] = "False"  # as docs/study-howto.md advises for study workers
+    for key, value in LOCAL_CLUSTER_CONFIG.items():  # the settings the local cluster uses (docs/study-howto.md)
+        env["DASK_" + key.upper().replace(".", "__").replace("-", "_")] = str(value)
     common = {"stdout": out, "stderr": out, "start_new_session": True, "env": env}
     cli = _dask_cli()
     scheduler = subprocess.Popen([*cli, "scheduler", "--host", HOST, "--port", str(port), *_NO_DASHBOARD], **common)
