@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 
-from wavetele.analysis import plots
 from wavetele.common.metrics import METRIC_KEYS, compute_metrics
 from wavetele.common.metrics_extended import extended_metrics
 from wavetele.common.scenario import Scenario
@@ -57,5 +56,7 @@ def write_outputs(out: Path, sc: Scenario, series: dict, extra: dict | None = No
     metrics.update(extra or {})
     (out / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2) + "\n", encoding="utf-8")
     save_series(out / "series.npz", series, {"scenario": sc.to_dict(), "metrics": metrics})
+    from wavetele.analysis import plots  # matplotlib only here: a study worker, which needs json_safe, loads it 0.6 s faster
+
     plots.save(plots.overview(series, title or f"{sc.run.name} — {sc.control.mode}"), out / "overview.png")
     return metrics

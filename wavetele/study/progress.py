@@ -60,11 +60,13 @@ class RunProgress:
 
     def line(self) -> str:
         """``study [#####     ] 12/40 runs, 1 failed, 0.85 runs/s, ETA 0:33 (3 stored)``"""
+        if not self.total:
+            return f"{self.label}: nothing to simulate ({self.reused} stored)"
         done = self.simulated + self.failed
         elapsed = self.clock() - self.t0
         rate = done / elapsed if done and elapsed > 0 else None
         eta = (self.total - done) / rate if rate else None
-        bar = "#" * (BAR * done // self.total if self.total else BAR)
+        bar = "#" * (BAR * done // self.total)
         parts = [f"{self.label} [{bar:<{BAR}}] {done}/{self.total} runs"]
         if self.failed:
             parts.append(f"{self.failed} failed")
