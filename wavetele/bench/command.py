@@ -231,7 +231,12 @@ def _stack(args: argparse.Namespace) -> list[dict]:
 def _study(args: argparse.Namespace) -> list[dict]:
     from wavetele.bench.study import study_executors
 
-    return study_executors(n_runs=args.study_runs, duration_s=args.study_run_s, repeats=args.study_repeats)
+    return study_executors(
+        n_runs=args.study_runs,
+        duration_s=args.study_run_s,
+        repeats=args.study_repeats,
+        worker_counts=tuple(args.study_workers),
+    )
 
 
 def _latency(args: argparse.Namespace) -> list[dict]:

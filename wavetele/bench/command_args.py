@@ -41,4 +41,5 @@ def register(sub) -> None:
     p.add_argument(
         "--study-repeats", type=int, default=3, metavar="N", help="study: blocks per executor, interleaved (default 3)"
     )
+    p.add_argument("--study-workers", type=int, nargs="+", default=[1, 2], metavar="N", help="study: worker counts (default 1 2)")
     p.set_defaults(func=LazyCommand("wavetele.bench.command:main"))

@@ -152,12 +152,14 @@ def _measure(
     }
 
 
-def study_executors(n_runs: int = 8, duration_s: float = 8.0, repeats: int = 3, tiny: int = 30) -> list[dict]:
+def study_executors(
+    n_runs: int = 8, duration_s: float = 8.0, repeats: int = 3, tiny: int = 30, worker_counts: tuple[int, ...] = (1, 2)
+) -> list[dict]:
     """One row per executor and worker count: runs/s on ``n_runs`` runs of ``duration_s``, start-up, per-task overhead."""
     work = tasks(n_runs, duration_s)
     tiny_runs = tasks(tiny, 0.01, first_seed=1000)
     with ExitStack() as stack:
-        started = {w: stack.enter_context(tcp_cluster(w)) for w in (1, 2)}
+        started = {w: stack.enter_context(tcp_cluster(w)) for w in worker_counts}
         clusters = {w: c.address for w, c in started.items()}
         cluster_pids = {w: (c.scheduler.pid, *(p.pid for p in c.workers)) for w, c in started.items()}
         kinds: dict[str, Callable[[int], AbstractContextManager[Run]]] = {
@@ -166,7 +168,9 @@ def study_executors(n_runs: int = 8, duration_s: float = 8.0, repeats: int = 3, 
             "dask, local cluster (default)": _dask(None),
         }
         configs = (
-            [("in process", 1)] + [(k, w) for w in (1, 2) for k in list(kinds)[1:]] + [("dask, TCP cluster", w) for w in (1, 2)]
+            [("in process", 1)]
+            + [(k, w) for w in worker_counts for k in list(kinds)[1:]]
+            + [("dask, TCP cluster", w) for w in worker_counts]
         )
         walls: dict[tuple[str, int], list[dict[str, float]]] = {c: [] for c in configs}
         for i in range(repeats):
@@ -179,7 +183,8 @@ def study_executors(n_runs: int = 8, duration_s: float = 8.0, repeats: int = 3, 
     med = {c: {k: statistics.median(m[k] for m in ms) for k in ms[0]} for c, ms in walls.items()}
     tiny_in_process = med[("in process", 1)]["tiny_cpu"]  # the near-empty runs themselves, no executor
     pool_rate = {
-        w: n_runs / (med[("process pool (before)", w)]["work"] + med[("process pool (before)", w)]["startup"]) for w in (1, 2)
+        w: n_runs / (med[("process pool (before)", w)]["work"] + med[("process pool (before)", w)]["startup"])
+        for w in worker_counts
     }
     rows = []
     for (name, w), m in med.items():
@@ -192,7 +197,7 @@ def study_executors(n_runs: int = 8, duration_s: float = 8.0, repeats: int = 3, 
                 "run_sim_s": duration_s,
                 "wall_s": m["work"] + m["startup"],
                 "runs_per_s": rate,
-                "over_pool": rate / pool_rate[w],
+                "over_pool": rate / pool_rate.get(w, pool_rate[min(pool_rate)]),
                 "startup_s": m["startup"],
                 "steady_runs_per_s": n_runs / m["work"],
                 "sim_cpu_ms_per_run": m["sim_cpu"] * 1e3,

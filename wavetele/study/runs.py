@@ -21,6 +21,7 @@ lost mid-run is Dask's to handle: the scheduler gives its tasks to another worke
 from __future__ import annotations
 
 import json
+import logging
 import os
 import sys
 import uuid
@@ -190,6 +191,9 @@ def dask_client(scheduler: str | None, workers: int) -> Iterator[tuple[Any, str]
             host="127.0.0.1",
             dashboard_address="127.0.0.1:0",  # Dask's HTTP server always listens; on a free loopback port, not :8787
             scheduler_kwargs={"dashboard": False},
+            # the study reports what matters itself (a run's traceback, a run lost with its workers); Dask's own
+            # errors here were heartbeats racing the shutdown
+            silence_logs=logging.CRITICAL,
         )
     with cluster, Client(cluster) as client:
         yield client, f"a local Dask cluster of {workers} worker processes"
