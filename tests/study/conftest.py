@@ -18,3 +18,9 @@ def write_spec(tmp_path: Path) -> Callable[..., Path]:
         return path
 
     return write
+
+
+@pytest.fixture(autouse=True)
+def _no_cluster_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A study test runs where it says (this process, a local or its own cluster), not on a cluster a shell names."""
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)

@@ -121,3 +121,17 @@ def test_a_cluster_whose_workers_run_other_code_is_refused(write_spec, tmp_path,
         monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", cluster.address)  # Dask's convention instead of --scheduler
         run_study(StudyConfig(specs=(str(spec),), out=tmp_path / "out"))
     assert not list((tmp_path / "out").glob("runs/*/run.json"))
+
+
+def test_the_study_bench_runs_every_executor():
+    """A small block of ``wavetele bench --only study``: every executor runs real tasks and gives a row."""
+    from wavetele.bench.study import study_executors
+
+    rows = study_executors(n_runs=2, duration_s=0.2, repeats=1, tiny=2, worker_counts=(1,))
+    assert [(r["executor"], r["workers"]) for r in rows] == [
+        ("in process", 1),
+        ("process pool (before)", 1),
+        ("dask, local cluster (default)", 1),
+        ("dask, TCP cluster", 1),
+    ]
+    assert all(r["runs_per_s"] > 0 and r["startup_s"] >= 0 and r["cpu_ms_per_run"] > 0 for r in rows)
