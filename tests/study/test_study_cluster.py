@@ -123,6 +123,37 @@ def test_a_cluster_whose_workers_run_other_code_is_refused(write_spec, tmp_path,
     assert not list((tmp_path / "out").glob("runs/*/run.json"))
 
 
+OTHER_CODE = """
+import wavetele.study.task as task
+
+task.code_hash = lambda: "0000000000000000"  # this worker runs other code than the client
+"""
+
+
+def test_a_worker_that_runs_other_code_gets_no_run(write_spec, tmp_path):
+    """Two workers, one of them with other code (a preload replaces its code hash): every run goes to the other."""
+    spec = write_spec(SPEC.replace("values = [1.0, 3.0, 10.0, 30.0, 75.0]", "values = [3.0, 10.0]"))
+    preload = tmp_path / "other_code.py"
+    preload.write_text(OTHER_CODE, encoding="utf-8")
+    with tcp_cluster(2, worker_args={1: ["--preload", str(preload)]}) as cluster:
+        argv = [
+            sys.executable,
+            "-m",
+            "wavetele",
+            "study",
+            str(spec),
+            "--out",
+            str(tmp_path / "out"),
+            "--scheduler",
+            cluster.address,
+        ]
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "refusing workers that run other code" in done.stderr and "code 0000000000000000" in done.stderr
+    assert "4 runs simulated, 0 reused, 0 failed" in done.stdout
+    assert "CodeMismatch" not in done.stderr  # none was even sent there
+
+
 def test_the_study_bench_runs_every_executor():
     """A small block of ``wavetele bench --only study``: every executor runs real tasks and gives a row."""
     from wavetele.bench.study import study_executors

@@ -164,7 +164,7 @@ def workers_with_this_code(client: Any, code: str) -> tuple[list[str], list[str]
     bad = [f"{addr} ({w['host']} pid {w['pid']}: code {w['code']})" for addr, w in seen.items() if w["code"] != code]
     if not good:
         raise ConfigError(
-            "--scheduler",
+            "the Dask cluster",
             str(client.scheduler.address),
             f"no worker runs this wavetele code ({code}); refused: {', '.join(bad)}. Install the same source on every worker",
         )
@@ -204,16 +204,28 @@ def run_on_client(client: Any, tasks: list[RunTask], done: Callable[[dict], None
     from distributed import as_completed
 
     good, bad = workers_with_this_code(client, tasks[0].code)
-    pinned = {"workers": good, "allow_other_workers": False} if bad else {}
+    pinned = {"workers": good, "allow_other_workers": False}
     token = uuid.uuid4().hex[:8]
-    futures = {client.submit(run_task, t, key=f"wavetele-run-{t.key}-{token}", pure=False, **pinned): t for t in tasks}
-    for fut in as_completed(futures):
+    futures = {
+        client.submit(run_task, t, key=f"wavetele-run-{t.key}-{token}", pure=False, **(pinned if bad else {})): t for t in tasks
+    }
+    retried: set[str] = set()
+    queue = as_completed(futures)
+    for fut in queue:
+        task = futures.pop(fut)
         try:
             result = fut.result()
         except Exception as exc:  # lost on every worker it was given to, or not deserialisable: the run failed
-            result = {"key": futures[fut].key, "error": f"{type(exc).__name__}: {exc} (on the cluster)"}
-        done(result)
+            result = {"key": task.key, "error": f"{type(exc).__name__}: {exc} (on the cluster)"}
         fut.release()
+        if result.get("refused") and task.key not in retried:  # a worker that joined later with other code
+            retried.add(task.key)
+            print(f"wavetele study: {result['error']}; run {task.key} goes to the workers checked before", file=sys.stderr)
+            again = client.submit(run_task, task, key=f"wavetele-run-{task.key}-{token}-again", pure=False, **pinned)
+            futures[again] = task
+            queue.add(again)
+            continue
+        done(result)
 
 
 def run_all(

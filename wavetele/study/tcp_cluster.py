@@ -81,8 +81,12 @@ def _wait_for(address: str, n_workers: int, procs: list[subprocess.Popen]) -> No
 
 
 @contextmanager
-def tcp_cluster(n_workers: int, *, log: Path | None = None) -> Iterator[TcpCluster]:
-    """A scheduler and ``n_workers`` single-threaded workers on 127.0.0.1, ready (every worker connected)."""
+def tcp_cluster(
+    n_workers: int, *, log: Path | None = None, worker_args: dict[int, list[str]] | None = None
+) -> Iterator[TcpCluster]:
+    """A scheduler and ``n_workers`` single-threaded workers on 127.0.0.1, ready (every worker connected).
+
+    ``worker_args`` adds arguments to some workers' command lines (worker index → arguments)."""
     port = free_port()
     address = f"tcp://{HOST}:{port}"
     out = open(log, "ab") if log else subprocess.DEVNULL  # noqa: SIM115 — closed below, after the processes
@@ -97,7 +101,8 @@ def tcp_cluster(n_workers: int, *, log: Path | None = None) -> Iterator[TcpClust
     try:
         for i in range(n_workers):
             argv = [*cli, "worker", address, "--host", HOST, "--nthreads", "1", "--no-nanny", *_NO_DASHBOARD]
-            cluster.workers.append(subprocess.Popen([*argv, "--name", f"w{i}", "--death-timeout", "60"], **common))
+            argv += ["--name", f"w{i}", "--death-timeout", "60", *(worker_args or {}).get(i, [])]
+            cluster.workers.append(subprocess.Popen(argv, **common))
         _wait_for(address, n_workers, [scheduler, *cluster.workers])
         yield cluster
     finally:
