@@ -232,6 +232,17 @@ def _stack(args: argparse.Namespace) -> list[dict]:
     return summary_rows(runs)
 
 
+def _study(args: argparse.Namespace) -> list[dict]:
+    from wavetele.bench.study import study_executors
+
+    return study_executors(
+        n_runs=args.study_runs,
+        duration_s=args.study_run_s,
+        repeats=args.study_repeats,
+        worker_counts=tuple(args.study_workers),
+    )
+
+
 def _latency(args: argparse.Namespace) -> list[dict]:
     from wavetele.bench.stack import one_way_latency
 
@@ -248,6 +259,7 @@ _RUNNERS: dict[str, Callable[[argparse.Namespace], list[dict] | dict[str, list[d
     "writer": _writer,
     "recorder": _recorder,
     "replay": _replay,
+    "study": _study,
 }
 _RELEASE = [
     ("direction", "direction", "s"),
@@ -308,6 +320,24 @@ _LAYOUT = {
             ("error_us_p50", "p50", ".0f"),
             ("error_us_p99", "p99", ".0f"),
             ("error_us_max", "max", ".0f"),
+        ],
+    ),
+    "study": (
+        "Study executors: the same runs (paper-fig9 at 1 kHz), medians; startup = start, warm-up and shutdown",
+        [
+            ("executor", "executor", "s"),
+            ("workers", "workers", "d"),
+            ("runs", "runs", "d"),
+            ("run_sim_s", "run [s]", "g"),
+            ("wall_s", "wall [s]", ".2f"),
+            ("runs_per_s", "runs/s", ".2f"),
+            ("over_pool", "× pool", ".2f"),
+            ("startup_s", "startup [s]", ".2f"),
+            ("steady_runs_per_s", "runs/s after startup", ".2f"),
+            ("sim_cpu_ms_per_run", "sim CPU/run [ms]", ".0f"),
+            ("cpu_ms_per_run", "CPU/run, all processes [ms]", ".0f"),
+            ("task_overhead_ms", "overhead CPU/task [ms]", ".1f"),
+            ("task_wall_ms", "task wall [ms]", ".1f"),
         ],
     ),
     "sim": (

@@ -8,7 +8,9 @@ re-correlation vs FFT), ``sim`` (simulator speed as a multiple of real time), ``
 (master and slave loop lateness at 1 kHz with netem and the recorder running, and the same
 without the recorder), ``latency`` (one-way latency through the stack vs raw Zenoh),
 ``netem`` (release lateness and model cost), ``writer`` (the recorder's MCAP writer vs
-mcap's), ``recorder`` (throughput limit, CPU per message), ``replay`` (timing error).
+mcap's), ``recorder`` (throughput limit, CPU per message), ``replay`` (timing error), ``study``
+(runs per second and per-task overhead of the study's executors: this process, the process pool
+it used before, a local Dask cluster, a TCP Dask cluster on 127.0.0.1; 1 and 2 workers).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from wavetele.kit.lazy import LazyCommand
 
 __all__ = ["SECTIONS", "register"]
 
-SECTIONS = ("id", "sim", "stack", "loops", "latency", "netem", "writer", "recorder", "replay")
+SECTIONS = ("id", "sim", "stack", "loops", "latency", "netem", "writer", "recorder", "replay", "study")
 
 
 def register(sub) -> None:
@@ -41,4 +43,10 @@ def register(sub) -> None:
         metavar="DIR",
         help="stack: also run an older checkout (DIR with its own .venv) the same way, side by side",
     )
+    p.add_argument("--study-runs", type=int, default=8, metavar="N", help="study: runs per block (default 8)")
+    p.add_argument("--study-run-s", type=float, default=8.0, metavar="S", help="study: simulated length of each run (default 8)")
+    p.add_argument(
+        "--study-repeats", type=int, default=3, metavar="N", help="study: blocks per executor, interleaved (default 3)"
+    )
+    p.add_argument("--study-workers", type=int, nargs="+", default=[1, 2], metavar="N", help="study: worker counts (default 1 2)")
     p.set_defaults(func=LazyCommand("wavetele.bench.command:main"))
