@@ -10,7 +10,10 @@ __all__ = ["ReceivePort", "project"]
 
 
 def project(w: Vec) -> float:
-    """The scalar the delay estimator correlates: the sum over DOFs of a wave vector."""
+    """The sum over DOFs of a wave vector (``⟨1, w⟩``: what a dither added to every joint meets).
+
+    Not what the delay estimator correlates: antiphase joints cancel in the sum, so the
+    estimator is fed the joint vector itself (see ``common/identification``)."""
     return w if isinstance(w, float) else float(w.sum())
 
 
@@ -64,7 +67,7 @@ class ReceivePort:
             self._map_ticks()
         delay = (rx_ns - (p.send_ns - self.clock_offset_ns)) * 1e-9
         if self.estimator is not None:
-            self.estimator.on_packet(p.tick + self.tick_offset, project(p.w), delay)
+            self.estimator.on_packet(p.tick + self.tick_offset, p.w, delay)
         self.last_accept_j = self._j
         if verdict == "newest":
             self.held = p
@@ -76,7 +79,7 @@ class ReceivePort:
     def end_tick(self, j: int) -> None:
         """Close receiver tick ``j``: the held value is what the loop used."""
         if self.estimator is not None:
-            self.estimator.on_tick(j, project(self.w))
+            self.estimator.on_tick(j, self.w)
         self._j = j + 1
         self.new_sender = False
 

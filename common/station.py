@@ -188,7 +188,7 @@ class Station:
         self.session = session
         self.incarnation = incarnation
         self.t0_ns = t0_ns
-        estimator = make_estimator(sc.identification, sc.dt) if _identifies(sc, side) else None
+        estimator = make_estimator(sc.identification, sc.dt, self.dof) if _identifies(sc, side) else None
         self.port = ReceivePort(self.dof, sc.dt, estimator, SequenceGate(), t0_ns=t0_ns)
         self.sigma_policy = SigmaPolicy(sc, side)
         self.energy = PortEnergy(sc.dt)

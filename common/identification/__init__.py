@@ -18,14 +18,14 @@ __all__ = [
 ]
 
 
-def make_estimator(cfg: IdentificationConfig, dt: float) -> DelayEstimator | None:
-    """The estimator a scenario asks for (``None`` for ``estimator = "none"``)."""
+def make_estimator(cfg: IdentificationConfig, dt: float, dof: int = 1) -> DelayEstimator | None:
+    """The estimator a scenario asks for (``None`` for ``estimator = "none"``), fed ``dof``-joint waves."""
     if cfg.estimator == "correlation":
-        return CorrelationEstimator(cfg, dt)
+        return CorrelationEstimator(cfg, dt, dof)
     if cfg.estimator == "correlation-plus":
-        return CorrelationPlusEstimator(cfg, dt)
+        return CorrelationPlusEstimator(cfg, dt, dof)
     if cfg.estimator == "gcc-phat":
-        return GccPhatEstimator(cfg, dt)
+        return GccPhatEstimator(cfg, dt, dof)
     if cfg.estimator == "timestamp":
         return TimestampEstimator()
     return None

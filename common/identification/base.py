@@ -8,8 +8,9 @@ from typing import Literal, Protocol
 
 import numpy as np
 from wavetele.common.config import param
+from wavetele.common.waves import Vec
 
-__all__ = ["DelayEstimate", "DelayEstimator", "IdentificationConfig", "PeakTracker", "StreamBuffers"]
+__all__ = ["DelayEstimate", "DelayEstimator", "IdentificationConfig", "PeakTracker", "StreamBuffers", "window_sd"]
 
 
 @dataclass(frozen=True)
@@ -67,12 +68,16 @@ class DelayEstimate:
 
 
 class DelayEstimator(Protocol):
-    """What a receive port feeds and reads. Ticks are on the receiver's tick axis."""
+    """What a receive port feeds and reads. Ticks are on the receiver's tick axis.
 
-    def on_packet(self, k: int, value: float, delay_s: float) -> None:
+    Values are the wave as the port holds it: a float for 1 DOF, the joint vector (``dof``
+    components) for n DOF — never a projection of it, which could cancel between joints.
+    """
+
+    def on_packet(self, k: int, value: Vec, delay_s: float) -> None:
         """A packet for sender tick ``k`` (mapped to the receiver axis) arrived this tick."""
 
-    def on_tick(self, j: int, held: float) -> None:
+    def on_tick(self, j: int, held: Vec) -> None:
         """Receiver tick ``j`` ends; ``held`` is the value the loop actually used."""
 
     def estimate(self) -> DelayEstimate: ...
@@ -93,19 +98,22 @@ class StreamBuffers:
     Both live in doubled rings (each value stored at i and i+size) so any window of up to
     ``size`` samples is one contiguous slice: no copies, no wrap-around logic in the hot path.
     Unknown (lost or not yet arrived) sent samples are zero, so they add nothing to sums.
+    For 1 DOF a ring is a vector of floats; for n DOF a C-ordered ``(2·size, dof)`` array, so a
+    window is a contiguous block of joint rows (one matrix–vector product per lag slice).
     """
 
-    def __init__(self, span: int):
+    def __init__(self, span: int, dof: int = 1):
         self.size = 1 << max(4, math.ceil(math.log2(span + 2)))
-        self.x1 = np.zeros(2 * self.size)
-        self.x2 = np.zeros(2 * self.size)
+        shape = (2 * self.size,) if dof == 1 else (2 * self.size, dof)
+        self.x1 = np.zeros(shape)
+        self.x2 = np.zeros(shape)
 
-    def put1(self, k: int, value: float) -> None:
+    def put1(self, k: int, value: Vec) -> None:
         i = k & (self.size - 1)
         self.x1[i] = value
         self.x1[i + self.size] = value
 
-    def put2(self, j: int, value: float) -> None:
+    def put2(self, j: int, value: Vec) -> None:
         i = j & (self.size - 1)
         self.x2[i] = value
         self.x2[i + self.size] = value
@@ -123,6 +131,18 @@ class StreamBuffers:
         return self.x2[i : i + length]
 
 
+def window_sd(window: np.ndarray) -> float:
+    """The window's standard deviation; for a joint window ``(n, dof)`` the RMS norm of its deviation.
+
+    ``√(Σᵢ varᵢ)``: the spread of the wave vector about its mean, so one joint moving among still
+    ones counts as much as that joint alone in 1 DOF (a per-joint mean would divide it by √dof),
+    and it is the quantity the centred normalisation divides by (``e2 = n·Σᵢ varᵢ``).
+    """
+    if window.ndim == 1:
+        return float(np.std(window))
+    return math.sqrt(float(np.var(window, axis=0).sum()))
+
+
 class ExcitationGuard:
     """Says whether a window carries enough variation to identify anything from."""
 
@@ -134,7 +154,8 @@ class ExcitationGuard:
         self.largest = 0.0
 
     def enough(self, window: np.ndarray) -> bool:
-        sd = float(np.std(window))
+        """A float window (1 DOF) or a joint window ``(n, dof)``: its :func:`window_sd` against both floors."""
+        sd = window_sd(window)
         self.largest = max(self.largest * self.DECAY, sd)
         return sd >= self.floor and sd >= self.fraction * self.largest
 

@@ -11,6 +11,13 @@ the loop received and held it). Three vector operations keep R exact as time goe
 Unknown sent samples are zero, so a pair is counted exactly once, when its later half
 becomes known. The peak is picked every ``update_every`` samples from the normalised
 correlation ``ρ[τ] = R[τ] / √(E1[τ]·E2)`` (energies from one cumulative sum).
+
+**n DOF** (``dof > 1``): the samples are joint vectors and every product is an inner product,
+``R[τ] = Σ_m ⟨x1[m−τ], x2[m]⟩ = Σᵢ Rᵢ[τ]`` — the per-joint correlations summed, normalised by
+the vector energies ``E1[τ] = Σ_m |x1[m−τ]|²``, ``E2 = Σ_m |x2[m]|²`` (centred: each joint's mean
+removed). The three updates become matrix–vector products over the lag slice, O(L·dof) per
+sample, still exact. Why the plain sum and not a weighting: docs/method.md. 1 DOF keeps the
+float path (the same numpy calls on the same values as before the vector path existed).
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ from wavetele.common.identification.base import (
     StreamBuffers,
     lag_grid,
 )
+from wavetele.common.waves import Vec
 
 __all__ = ["CorrelationEstimator"]
 
@@ -31,20 +39,23 @@ __all__ = ["CorrelationEstimator"]
 class CorrelationEstimator:
     """Sliding cross-correlation delay estimator (paper eq. 9–18)."""
 
-    def __init__(self, cfg: IdentificationConfig, dt: float):
+    def __init__(self, cfg: IdentificationConfig, dt: float, dof: int = 1):
         self.cfg = cfg
+        self.dof = dof
         self.dec, dt_e, self.lag_min, self.lag_max, self.n_lags = lag_grid(cfg, dt)
         self.window = max(2, round(cfg.window_s / dt_e))
-        self.buf = StreamBuffers(self.lag_max + self.window + 2)
+        self.buf = StreamBuffers(self.lag_max + self.window + 2, dof)
         self.R = np.zeros(self.n_lags)  # index q = lag_max − τ
         self._tmp = np.empty(self.n_lags)
+        # lag slice × held sample: a scaled vector for 1 DOF, a matrix–vector product for n DOF
+        self._mul = np.multiply if dof == 1 else np.matmul
         self.peaks = PeakTracker(cfg, dt_e, self.lag_min, self.lag_max)
         self.excitation = ExcitationGuard(cfg)
         self.j = -1  # newest decimated receiver sample
         self._since_update = 0
 
     # --- feeding ----------------------------------------------------------------------
-    def on_packet(self, k: int, value: float, delay_s: float) -> None:
+    def on_packet(self, k: int, value: Vec, delay_s: float) -> None:
         if k % self.dec:
             return
         k //= self.dec
@@ -52,10 +63,17 @@ class CorrelationEstimator:
         if k > j or k < j - self.lag_max - self.window:
             return  # from the future (clock error) or too old to pair with anything
         old_value = self.buf.x1[k & (self.buf.size - 1)]
-        self.buf.put1(k, value)
-        value -= old_value  # a rewritten sample (remapped ticks, restarted sender) replaces its pairs
-        if value == 0.0:
-            return
+        if self.dof == 1:
+            self.buf.put1(k, value)
+            value -= old_value  # a rewritten sample (remapped ticks, restarted sender) replaces its pairs
+            if value == 0.0:
+                return
+        else:
+            change = value - old_value  # before put1: old_value is a view of the ring row it overwrites
+            self.buf.put1(k, value)
+            value = change
+            if not value.any():
+                return
         # pairs (k, m) with m already held, m in [max(j−N, k+τ_min), min(j−1, k+τ_max)]; those with
         # m = j−N leave again in this tick's on_tick, which subtracts every pair whose x1 is known
         m_lo = max(j - self.window, k + self.lag_min)
@@ -64,9 +82,9 @@ class CorrelationEstimator:
             return
         x2 = self.buf.slice2(m_lo, m_hi - m_lo + 1)[::-1]
         q_lo = self.lag_max - (m_hi - k)
-        self.R[q_lo : q_lo + len(x2)] += value * x2
+        self.R[q_lo : q_lo + len(x2)] += value * x2 if self.dof == 1 else x2 @ value
 
-    def on_tick(self, j: int, held: float) -> None:
+    def on_tick(self, j: int, held: Vec) -> None:
         if j % self.dec:
             return
         j //= self.dec
@@ -76,17 +94,17 @@ class CorrelationEstimator:
             self._sample(self.j + 1, held)
         self._sample(j, held)
 
-    def _sample(self, j: int, held: float) -> None:
+    def _sample(self, j: int, held: Vec) -> None:
         self.j = j
-        buf, n, tmp = self.buf, self.window, self._tmp
+        buf, n, tmp, mul = self.buf, self.window, self._tmp, self._mul
         buf.put2(j, held)
         # new pairs (x1[j−τ], x2[j]) for every lag; x1 slice ascends in sender tick = descends in τ
-        np.multiply(buf.slice1(j - self.lag_max, self.n_lags), held, out=tmp)
+        mul(buf.slice1(j - self.lag_max, self.n_lags), held, out=tmp)
         self.R += tmp
         # x2[j−N] leaves the window
         old = j - n
         if old >= 0:
-            np.multiply(buf.slice1(old - self.lag_max, self.n_lags), buf.slice2(old, 1)[0], out=tmp)
+            mul(buf.slice1(old - self.lag_max, self.n_lags), buf.slice2(old, 1)[0], out=tmp)
             self.R -= tmp
         self._since_update += 1
         if self._since_update >= self.cfg.update_every:
@@ -102,6 +120,8 @@ class CorrelationEstimator:
         j, n, L = self.j, self.window, self.n_lags
         x2w = self.buf.slice2(j - n + 1, n)
         x1s = self.buf.slice1(j - n + 1 - self.lag_max, n + L - 1)
+        if self.dof != 1:
+            return _normalised_vector(self.R, x1s, x2w, n, L, self.cfg.centered, self.cfg.min_signal_rms)
         e2 = float(np.dot(x2w, x2w))
         c2 = np.concatenate(([0.0], np.cumsum(x1s * x1s)))
         e1 = c2[n : n + L] - c2[:L]
@@ -128,6 +148,28 @@ class CorrelationEstimator:
     def raw(self) -> np.ndarray:
         """The running sums R[τ] (index q = lag_max − τ), for tests and plots."""
         return self.R
+
+
+def _normalised_vector(
+    R: np.ndarray, x1s: np.ndarray, x2w: np.ndarray, n: int, L: int, centered: bool, min_rms: float
+) -> np.ndarray:
+    """ρ of joint windows: ``x1s`` ``(n+L−1, dof)``, ``x2w`` ``(n, dof)``; inner products over joints.
+
+    Centred, each joint's window mean is removed: numerator ``R − ⟨S1[τ], S2⟩/n``, energies
+    ``E1[τ] − |S1[τ]|²/n`` and ``E2 − |S2|²/n`` (the per-joint covariances and variances summed).
+    """
+    e2 = float(np.vdot(x2w, x2w))
+    c2 = np.concatenate(([0.0], np.cumsum(np.einsum("ij,ij->i", x1s, x1s))))
+    e1 = c2[n : n + L] - c2[:L]
+    num = R
+    if centered:
+        s2 = x2w.sum(axis=0)
+        c1 = np.concatenate((np.zeros((1, x1s.shape[1])), np.cumsum(x1s, axis=0)))
+        s1 = c1[n : n + L] - c1[:L]
+        num = num - (s1 @ s2) / n
+        e1 = e1 - np.einsum("ij,ij->i", s1, s1) / n
+        e2 = e2 - float(s2 @ s2) / n
+    return _safe_ratio(num, e1, e2, floor=n * min_rms**2)
 
 
 def _safe_ratio(num: np.ndarray, e1: np.ndarray, e2: float, *, floor: float) -> np.ndarray:

@@ -35,6 +35,10 @@ Three changes to the sliding correlator, each for a measured weakness of eq. 18:
 
 Without timestamps: only the stream values by sender tick and the held values enter
 (the ``delay_s`` argument is ignored), as in :class:`CorrelationEstimator`.
+
+n DOF as in :class:`CorrelationEstimator`: joint vectors, inner products, ``R = Σᵢ Rᵢ``, the
+weighted sums ``Σx1``, ``Σx2`` kept per joint and ``Σ|x1|²``, ``Σ|x2|²`` over joints, so ρ is the
+weighted Pearson correlation of the vector streams; 1 DOF keeps the float path.
 """
 
 from __future__ import annotations
@@ -51,6 +55,7 @@ from wavetele.common.identification.base import (
     lag_grid,
 )
 from wavetele.common.identification.correlation import _safe_ratio
+from wavetele.common.waves import Vec
 
 __all__ = ["CorrelationPlusEstimator"]
 
@@ -58,19 +63,21 @@ __all__ = ["CorrelationPlusEstimator"]
 class CorrelationPlusEstimator:
     """Exponentially weighted Pearson correlation over lags of the fresh held samples (O(lags) per sample)."""
 
-    def __init__(self, cfg: IdentificationConfig, dt: float):
+    def __init__(self, cfg: IdentificationConfig, dt: float, dof: int = 1):
         self.cfg = cfg
+        self.dof = dof
         self.dec, dt_e, self.lag_min, self.lag_max, self.n_lags = lag_grid(cfg, dt)
         self.lam = math.exp(-dt_e / cfg.forget_s)
         self.back = max(2, math.ceil(7.0 * cfg.forget_s / dt_e))  # λ^back < 1e-3: older pairs are not worth adding
         self.pw = self.lam ** np.arange(self.back)
-        self.buf = StreamBuffers(self.lag_max + self.back + 2)  # x2 holds f·x2 (0 for a stale sample)
+        self.buf = StreamBuffers(self.lag_max + self.back + 2, dof)  # x2 holds f·x2 (0 for a stale sample)
         self.fm = np.zeros(2 * self.buf.size)  # f: 1 for a fresh sample (doubled ring, like the buffers)
         self.R = np.zeros(self.n_lags)  # index q = lag_max − τ
-        self.S1 = np.zeros(self.n_lags)
-        self.E1 = np.zeros(self.n_lags)
+        self.S1 = np.zeros(self.n_lags if dof == 1 else (self.n_lags, dof))  # per joint for n DOF
+        self.E1 = np.zeros(self.n_lags)  # Σ|x1|² over joints
         self._tmp = np.empty(self.n_lags)
-        self.s2 = self.e2 = self.count = 0.0
+        self.s2: Vec = 0.0 if dof == 1 else np.zeros(dof)
+        self.e2 = self.count = 0.0
         self.peaks = PeakTracker(cfg, dt_e, self.lag_min, self.lag_max)
         self.floor = cfg.min_signal_rms
         self.fraction = cfg.min_excitation
@@ -88,7 +95,7 @@ class CorrelationPlusEstimator:
         self._since_update = 0
 
     # --- feeding ----------------------------------------------------------------------
-    def on_packet(self, k: int, value: float, delay_s: float) -> None:
+    def on_packet(self, k: int, value: Vec, delay_s: float) -> None:
         if k > self.newest:
             if self.newest >= 0:
                 self.advance += k - self.newest
@@ -102,8 +109,13 @@ class CorrelationPlusEstimator:
             return
         buf = self.buf
         old = buf.x1[k & (buf.size - 1)]
+        if self.dof != 1:
+            old = old.copy()  # a view of the ring row put1 overwrites
         buf.put1(k, value)
-        if value == old:
+        if self.dof == 1:
+            if value == old:
+                return
+        elif np.array_equal(value, old):
             return
         # pairs with samples already held: m in [k + τ_min, k + τ_max], weighted λ^{j−m}
         m_lo = max(k + self.lag_min, j - self.back + 1, self.start)
@@ -117,11 +129,16 @@ class CorrelationPlusEstimator:
         wf = w * self.fm[i : i + n][::-1]
         q = self.lag_max - (m_hi - k)
         d = value - old
-        self.R[q : q + n] += d * w * fx2
-        self.S1[q : q + n] += d * wf
-        self.E1[q : q + n] += (value * value - old * old) * wf
+        if self.dof == 1:
+            self.R[q : q + n] += d * w * fx2
+            self.S1[q : q + n] += d * wf
+            self.E1[q : q + n] += (value * value - old * old) * wf
+        else:
+            self.R[q : q + n] += w * (fx2 @ d)
+            self.S1[q : q + n] += np.outer(wf, d)
+            self.E1[q : q + n] += float(value @ value - old @ old) * wf
 
-    def on_tick(self, j: int, held: float) -> None:
+    def on_tick(self, j: int, held: Vec) -> None:
         if self.advance > self.skip:
             self._interrupted()
         self.advance = 0
@@ -135,7 +152,7 @@ class CorrelationPlusEstimator:
         self._sample(j, held, self.fresh)
         self.fresh = False
 
-    def _sample(self, j: int, held: float, fresh: bool) -> None:
+    def _sample(self, j: int, held: Vec, fresh: bool) -> None:
         self.j = j
         buf = self.buf
         buf.put2(j, held if fresh else 0.0)
@@ -155,13 +172,22 @@ class CorrelationPlusEstimator:
             return
         self.stale = 0
         x1 = buf.slice1(j - self.lag_max, self.n_lags)  # ascending sender tick = descending τ
-        np.multiply(x1, held, out=self._tmp)
-        self.R += self._tmp
-        self.S1 += x1
-        np.multiply(x1, x1, out=self._tmp)
-        self.E1 += self._tmp
-        self.s2 += held
-        self.e2 += held * held
+        if self.dof == 1:
+            np.multiply(x1, held, out=self._tmp)
+            self.R += self._tmp
+            self.S1 += x1
+            np.multiply(x1, x1, out=self._tmp)
+            self.E1 += self._tmp
+            self.s2 += held
+            self.e2 += held * held
+        else:
+            np.matmul(x1, held, out=self._tmp)
+            self.R += self._tmp
+            self.S1 += x1
+            np.einsum("ij,ij->i", x1, x1, out=self._tmp)
+            self.E1 += self._tmp
+            self.s2 += held  # in place: s2 is this estimator's own vector
+            self.e2 += float(held @ held)
         self.count += 1.0
         if self.since_jump >= 0:
             self.since_jump += 1
@@ -181,21 +207,30 @@ class CorrelationPlusEstimator:
         self.start = self.j + 1
         for a in (self.R, self.S1, self.E1):
             a.fill(0.0)
-        self.s2 = self.e2 = self.count = 0.0
+        self.s2 = 0.0 if self.dof == 1 else np.zeros(self.dof)
+        self.e2 = self.count = 0.0
 
     # --- reading ----------------------------------------------------------------------
     def normalised(self) -> np.ndarray:
         """Weighted Pearson ρ over lags (index q = lag_max − τ)."""
         n = self.count
         s2 = self.s2
-        num = self.R - self.S1 * (s2 / n)
-        e1 = self.E1 - self.S1 * self.S1 / n
-        e2 = self.e2 - s2 * s2 / n
+        if self.dof == 1:
+            num = self.R - self.S1 * (s2 / n)
+            e1 = self.E1 - self.S1 * self.S1 / n
+            e2 = self.e2 - s2 * s2 / n
+        else:  # per-joint covariances and variances, summed over joints
+            num = self.R - self.S1 @ (s2 / n)
+            e1 = self.E1 - np.einsum("ij,ij->i", self.S1, self.S1) / n
+            e2 = self.e2 - float(s2 @ s2) / n
         return _safe_ratio(num, e1, e2, floor=n * self.floor**2)
 
     def _excited(self) -> bool:
-        """The weighted window varies enough (the :class:`ExcitationGuard` rule on its weighted σ)."""
-        var = max(0.0, self.e2 / self.count - (self.s2 / self.count) ** 2)
+        """The weighted window varies enough (the :class:`ExcitationGuard` rule on its weighted σ).
+
+        For n DOF σ² is the sum of the joints' weighted variances (see ``base.window_sd``)."""
+        mean2 = (self.s2 / self.count) ** 2 if self.dof == 1 else float(self.s2 @ self.s2) / self.count**2
+        var = max(0.0, self.e2 / self.count - mean2)
         sd = math.sqrt(var)
         self.largest_sd = max(self.largest_sd * ExcitationGuard.DECAY, sd)
         return sd >= self.floor and sd >= self.fraction * self.largest_sd

@@ -4,6 +4,10 @@ Recomputes the whole window with FFTs (O((N+L)·log) per update, not per sample)
 is the reference the recursive correlator is compared with. A square-wave input leaves
 most frequency bins empty; whitening them would amplify noise, so bins whose
 cross-spectrum is below ``phat_floor`` × the strongest are zeroed (band limiting).
+
+n DOF: the per-joint cross-spectra are summed before whitening — the spectrum of the vector
+correlation ``Σᵢ Rᵢ(τ)``, the same combination as the correlators' — so antiphase joints add
+instead of cancelling, and one whitening of the sum keeps a still joint's empty bins out.
 """
 
 from __future__ import annotations
@@ -17,15 +21,22 @@ from wavetele.common.identification.base import (
     StreamBuffers,
     lag_grid,
 )
+from wavetele.common.waves import Vec
 
 __all__ = ["GccPhatEstimator", "cross_correlation_fft"]
 
 
 def cross_correlation_fft(x1s: np.ndarray, x2w: np.ndarray, n_lags: int, *, phat_floor: float | None = None) -> np.ndarray:
-    """``r[q] = Σ_i x2w[i]·x1s[i+q]`` for q < n_lags, optionally PHAT-weighted."""
+    """``r[q] = Σ_i x2w[i]·x1s[i+q]`` for q < n_lags, optionally PHAT-weighted.
+
+    Joint windows ``(samples, dof)``: ``r[q] = Σ_i ⟨x2w[i], x1s[i+q]⟩``, the per-joint
+    cross-spectra summed (then whitened as one)."""
     n = len(x1s) + len(x2w)
     nfft = 1 << (n - 1).bit_length()
-    cross = np.fft.rfft(x1s, nfft) * np.conj(np.fft.rfft(x2w, nfft))
+    if x1s.ndim == 1:
+        cross = np.fft.rfft(x1s, nfft) * np.conj(np.fft.rfft(x2w, nfft))
+    else:
+        cross = np.sum(np.fft.rfft(x1s, nfft, axis=0) * np.conj(np.fft.rfft(x2w, nfft, axis=0)), axis=1)
     if phat_floor is not None:
         mag = np.abs(cross)
         keep = mag >= phat_floor * (mag.max() if mag.size else 0.0)
@@ -36,24 +47,25 @@ def cross_correlation_fft(x1s: np.ndarray, x2w: np.ndarray, n_lags: int, *, phat
 class GccPhatEstimator:
     """Generalised cross-correlation with phase transform over the same window and lags."""
 
-    def __init__(self, cfg: IdentificationConfig, dt: float):
+    def __init__(self, cfg: IdentificationConfig, dt: float, dof: int = 1):
         self.cfg = cfg
+        self.dof = dof
         self.dec, dt_e, self.lag_min, self.lag_max, self.n_lags = lag_grid(cfg, dt)
         self.window = max(2, round(cfg.window_s / dt_e))
-        self.buf = StreamBuffers(self.lag_max + self.window + 2)
+        self.buf = StreamBuffers(self.lag_max + self.window + 2, dof)
         self.peaks = PeakTracker(cfg, dt_e, self.lag_min, self.lag_max)
         self.excitation = ExcitationGuard(cfg)
         self.j = -1
         self._since_update = 0
 
-    def on_packet(self, k: int, value: float, delay_s: float) -> None:
+    def on_packet(self, k: int, value: Vec, delay_s: float) -> None:
         if k % self.dec:
             return
         k //= self.dec
         if k <= self.j + 1 and k >= self.j + 1 - self.lag_max - self.window:
             self.buf.put1(k, value)
 
-    def on_tick(self, j: int, held: float) -> None:
+    def on_tick(self, j: int, held: Vec) -> None:
         if j % self.dec:
             return
         j //= self.dec
@@ -84,9 +96,14 @@ class GccPhatEstimator:
 
 
 def _coherence(x1s: np.ndarray, x2w: np.ndarray, r: np.ndarray) -> float:
-    """Normalised height of the plain correlation at the PHAT peak: a confidence comparable with ρ."""
+    """Normalised height of the plain correlation at the PHAT peak: a confidence comparable with ρ.
+
+    Joint windows: inner products over samples and joints (the vector correlation's ρ)."""
     q = int(np.argmax(r))
     n = len(x2w)
     seg = x1s[q : q + n]
-    den = np.sqrt(float(np.dot(seg, seg)) * float(np.dot(x2w, x2w)))
-    return float(np.dot(seg, x2w) / den) if den > 0 else 0.0
+    if x2w.ndim == 1:
+        den = np.sqrt(float(np.dot(seg, seg)) * float(np.dot(x2w, x2w)))
+        return float(np.dot(seg, x2w) / den) if den > 0 else 0.0
+    den = np.sqrt(float(np.vdot(seg, seg)) * float(np.vdot(x2w, x2w)))
+    return float(np.vdot(seg, x2w) / den) if den > 0 else 0.0

@@ -127,13 +127,20 @@ def test_clock_offset_learned_later_remaps_ticks():
     assert rec.packets[-1][2] == pytest.approx(2e-3)
 
 
-def test_vector_waves_are_projected_for_the_estimator():
+def test_vector_waves_reach_the_estimator_as_joint_vectors():
+    """Not their sum: two joints in antiphase would cancel in it (issue 18, point 1)."""
     rec = _Recorder()
     port = ReceivePort(3, DT, rec, SequenceGate())
-    port.receive(pkt(0, w=np.array([1.0, 2.0, -0.5]), W=np.zeros(3)), 0)
+    w = np.array([1.0, -1.0, 0.5])
+    port.receive(pkt(0, w=w, W=np.zeros(3)), 0)
     port.end_tick(0)
-    assert rec.packets[0][1] == pytest.approx(2.5)
-    assert rec.ticks[0][1] == pytest.approx(2.5)
+    np.testing.assert_array_equal(rec.packets[0][1], w)
+    np.testing.assert_array_equal(rec.ticks[0][1], w)
+    one = _Recorder()
+    port1 = ReceivePort(1, DT, one, SequenceGate())
+    port1.receive(pkt(0, w=2.5), 0)
+    port1.end_tick(0)
+    assert type(one.packets[0][1]) is float and type(one.ticks[0][1]) is float  # 1 DOF stays on floats
     assert project(np.array([1.0, 2.0])) == 3.0 and project(4.0) == 4.0
 
 

@@ -59,7 +59,7 @@ def reidentify(
     out: dict[str, dict[str, np.ndarray]] = {}
     for n_est, name in enumerate(estimators):
         cfg: IdentificationConfig = replace(sc.identification, estimator=name)
-        port = ReceivePort(sc.run.dof, sc.dt, make_estimator(cfg, sc.dt), SequenceGate(), t0_ns=t0)
+        port = ReceivePort(sc.run.dof, sc.dt, make_estimator(cfg, sc.dt, sc.run.dof), SequenceGate(), t0_ns=t0)
         port.set_clock_offset(clock_offset)
         tau = np.zeros(len(ticks))
         locked = np.zeros(len(ticks), dtype=bool)
