@@ -18,7 +18,7 @@ import numpy as np
 
 from wavetele.analysis.runfiles import json_safe
 from wavetele.bench.command_args import SECTIONS
-from wavetele.common.identification import IdentificationConfig
+from wavetele.common.identification import IdentificationConfig, make_estimator
 from wavetele.common.identification.correlation import CorrelationEstimator
 from wavetele.common.identification.gcc_phat import cross_correlation_fft
 from wavetele.common.scenario import load_scenario
@@ -27,7 +27,7 @@ from wavetele.master.station import MasterStation
 from wavetele.sim.lockstep import simulate
 from wavetele.slave.station import SlaveStation
 
-__all__ = ["bench_identification", "bench_simulator"]
+__all__ = ["bench_identification", "bench_identification_dof", "bench_simulator"]
 
 
 def _median_per_call(fn: Callable[[], None], calls: int, repeats: int) -> float:
@@ -83,6 +83,68 @@ def _identification_row(n_lags: int, window: int) -> dict:
         "naive_full_recorrelation_us_per_tick": naive,
         "fft_recorrelation_us_per_tick": fft,
     }
+
+
+def bench_identification_dof(
+    scenario: str = "paper-fig9",
+    dofs: tuple[int, ...] = (1, 7),
+    estimators: tuple[str, ...] = ("correlation", "correlation-plus", "gcc-phat"),
+    ticks: int = 2000,
+    repeats: int = 7,
+) -> list[dict]:
+    """Per-tick cost at the scenario's rate and identification settings (its decimation, window,
+    lags, peak-pick interval), 1 joint beside 7: everything an estimator does per tick, packets,
+    samples and peak picks, amortised over blocks of ``ticks`` (median of ``repeats`` blocks).
+
+    One row per estimator and DOF, measured one after another in this run: the ratio ``dof_over_1``
+    compares within a run only."""
+    sc = load_scenario(scenario)
+    rows = []
+    for name in estimators:
+        base_us = None
+        for dof in dofs:
+            cfg = replace(sc.identification, estimator=name)
+            us, n_lags = _identification_dof_cost(cfg, sc.dt, dof, ticks, repeats)
+            base_us = us if base_us is None else base_us
+            rows.append(
+                {
+                    "scenario": scenario,
+                    "estimator": name,
+                    "dof": dof,
+                    "decimation": cfg.decimation,
+                    "lags": n_lags,
+                    "update_every": cfg.update_every,
+                    "us_per_tick": us,
+                    "dof_over_1": us / base_us,
+                }
+            )
+    return rows
+
+
+def _identification_dof_cost(cfg: IdentificationConfig, dt: float, dof: int, ticks: int, repeats: int) -> tuple[float, int]:
+    est = make_estimator(cfg, dt, dof)
+    assert est is not None
+    rng = np.random.default_rng(0)
+    fill = (round(cfg.lag_max_s / dt) + round(max(cfg.window_s, 7 * cfg.forget_s) / dt)) + 100
+    n = fill + ticks * repeats + 10
+    chips = np.repeat(rng.normal(size=(n // 20 + 1, dof)), 20, axis=0)[:n]  # 20 ms chips: broadband, excited
+    values: list = chips[:, 0].tolist() if dof == 1 else list(chips)  # floats for 1 DOF, as the port feeds them
+    delay = round(0.5 * cfg.lag_max_s / dt)
+    zero = 0.0 if dof == 1 else np.zeros(dof)
+    state = {"j": 0}
+
+    def tick() -> None:
+        j = state["j"]
+        k = j - delay
+        if k >= 0:
+            est.on_packet(k, values[k], delay * dt)
+        est.on_tick(j, values[k] if k >= 0 else zero)
+        state["j"] = j + 1
+
+    for _ in range(fill):
+        tick()
+    us = _median_per_call(tick, ticks, repeats)
+    return us, getattr(est, "n_lags", 0)
 
 
 class _SharedCodeMaster(MasterStation):
@@ -239,7 +301,7 @@ def _latency(args: argparse.Namespace) -> list[dict]:
 
 
 _RUNNERS: dict[str, Callable[[argparse.Namespace], list[dict] | dict[str, list[dict]]]] = {
-    "id": lambda a: bench_identification(),
+    "id": lambda a: {"id": bench_identification(), "id-dof": bench_identification_dof()},
     "sim": lambda a: bench_simulator(),
     "stack": _stack,
     "loops": _loops,
@@ -281,6 +343,18 @@ _LAYOUT = {
             ("naive_full_recorrelation_us_per_tick", "naive re-corr.", ".0f"),
             ("fft_over_recursive", "FFT/rec.", ".1f"),
             ("naive_over_recursive", "naive/rec.", ".0f"),
+        ],
+    ),
+    "id-dof": (
+        "Delay identification at the scenario's settings, 1 joint beside 7: µs per tick at its rate (median, amortised)",
+        [
+            ("scenario", "scenario", "s"),
+            ("estimator", "estimator", "s"),
+            ("dof", "DOF", "d"),
+            ("decimation", "decimation", "d"),
+            ("lags", "lags", "d"),
+            ("us_per_tick", "µs/tick", ".2f"),
+            ("dof_over_1", "× 1 DOF", ".2f"),
         ],
     ),
     "writer": (
