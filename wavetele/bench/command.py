@@ -163,21 +163,32 @@ class _SharedCodeSlave(SlaveStation):
     _row = Station._row
 
 
-def bench_simulator(scenarios: tuple[str, ...] = ("paper-fig9", "paper-fig4"), repeats: int = 3) -> list[dict]:
-    """60 s, 1 kHz, 1-DOF runs: wall time and speed as a multiple of real time (median of repeats).
+def bench_simulator(
+    scenarios: tuple[str, ...] = ("paper-fig9", "paper-fig4"), repeats: int = 3, dofs: tuple[int, ...] = (1, 7)
+) -> list[dict]:
+    """60 s, 1 kHz runs at each DOF (``run.dof``, the scenario's one reference on every joint): wall
+    time and speed as a multiple of real time (median of repeats); ``dof_over_1`` is the step's cost
+    against the same scenario's 1-DOF row of this run (issue 18: at most 2× at 7 DOF).
 
-    A last row runs the first scenario again with stations that share ``Station``'s per-tick code
-    instead of binding their own copies (``own_code``): what the copies are kept for."""
-    rows = [_simulator_row(name, repeats, "own code", None) for name in scenarios]
-    rows.append(_simulator_row(scenarios[0], repeats, "shared code", (_SharedCodeMaster, _SharedCodeSlave)))
+    A last row runs the first scenario again, at 1 DOF, with stations that share ``Station``'s
+    per-tick code instead of binding their own copies (``own_code``): what the copies are kept for."""
+    rows = []
+    for name in scenarios:
+        first = None
+        for dof in dofs:
+            row = _simulator_row(name, repeats, "own code", None, dof)
+            first = row if first is None else first
+            row["dof_over_1"] = row["cpu_us_per_tick"] / first["cpu_us_per_tick"] if first["dof"] == 1 else None
+            rows.append(row)
+    rows.append(_simulator_row(scenarios[0], repeats, "shared code", (_SharedCodeMaster, _SharedCodeSlave), 1))
     return rows
 
 
 def _simulator_row(
-    name: str, repeats: int, stations: str, classes: tuple[type[MasterStation], type[SlaveStation]] | None
+    name: str, repeats: int, stations: str, classes: tuple[type[MasterStation], type[SlaveStation]] | None, dof: int = 1
 ) -> dict:
     sc = load_scenario(name)
-    sc = replace(sc, run=replace(sc.run, duration_s=60.0))
+    sc = replace(sc, run=replace(sc.run, duration_s=60.0, dof=dof))
     walls, cpus = [], []
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
@@ -188,6 +199,7 @@ def _simulator_row(
     return {
         "scenario": name,
         "mode": sc.control.mode,
+        "dof": dof,
         "stations": stations,
         "sim_s": 60.0,
         "wall_s": wall,
@@ -199,6 +211,8 @@ def _simulator_row(
 
 
 def _cell(value: object, fmt: str) -> str:
+    if value is None:
+        return "–"  # not measured for this row
     return format(value, fmt) if isinstance(value, int | float) and not isinstance(value, bool) else str(value)
 
 
@@ -385,15 +399,17 @@ _LAYOUT = {
         ],
     ),
     "sim": (
-        "Lockstep simulator, 60 s at 1 kHz, 1 DOF",
+        "Lockstep simulator, 60 s at 1 kHz",
         [
             ("scenario", "scenario", "s"),
             ("mode", "mode", "s"),
+            ("dof", "DOF", "d"),
             ("stations", "stations", "s"),
             ("wall_s", "wall [s]", ".2f"),
             ("x_realtime", "× real time", ".1f"),
             ("us_per_tick", "µs/tick", ".1f"),
             ("cpu_us_per_tick", "CPU µs/tick", ".1f"),
+            ("dof_over_1", "CPU × 1 DOF", ".2f"),
         ],
     ),
     "stack": (
