@@ -18,7 +18,7 @@ import numpy as np
 
 from wavetele.analysis.runfiles import json_safe
 from wavetele.bench.command_args import SECTIONS
-from wavetele.common.identification import IdentificationConfig
+from wavetele.common.identification import IdentificationConfig, make_estimator
 from wavetele.common.identification.correlation import CorrelationEstimator
 from wavetele.common.identification.gcc_phat import cross_correlation_fft
 from wavetele.common.scenario import load_scenario
@@ -27,7 +27,7 @@ from wavetele.master.station import MasterStation
 from wavetele.sim.lockstep import simulate
 from wavetele.slave.station import SlaveStation
 
-__all__ = ["bench_identification", "bench_simulator"]
+__all__ = ["bench_identification", "bench_identification_dof", "bench_simulator"]
 
 
 def _median_per_call(fn: Callable[[], None], calls: int, repeats: int) -> float:
@@ -85,6 +85,68 @@ def _identification_row(n_lags: int, window: int) -> dict:
     }
 
 
+def bench_identification_dof(
+    scenario: str = "paper-fig9",
+    dofs: tuple[int, ...] = (1, 7),
+    estimators: tuple[str, ...] = ("correlation", "correlation-plus", "gcc-phat"),
+    ticks: int = 2000,
+    repeats: int = 7,
+) -> list[dict]:
+    """Per-tick cost at the scenario's rate and identification settings (its decimation, window,
+    lags, peak-pick interval), 1 joint beside 7: everything an estimator does per tick, packets,
+    samples and peak picks, amortised over blocks of ``ticks`` (median of ``repeats`` blocks).
+
+    One row per estimator and DOF, measured one after another in this run: the ratio ``dof_over_1``
+    compares within a run only."""
+    sc = load_scenario(scenario)
+    rows = []
+    for name in estimators:
+        base_us = None
+        for dof in dofs:
+            cfg = replace(sc.identification, estimator=name)
+            us, n_lags = _identification_dof_cost(cfg, sc.dt, dof, ticks, repeats)
+            base_us = us if base_us is None else base_us
+            rows.append(
+                {
+                    "scenario": scenario,
+                    "estimator": name,
+                    "dof": dof,
+                    "decimation": cfg.decimation,
+                    "lags": n_lags,
+                    "update_every": cfg.update_every,
+                    "us_per_tick": us,
+                    "dof_over_1": us / base_us,
+                }
+            )
+    return rows
+
+
+def _identification_dof_cost(cfg: IdentificationConfig, dt: float, dof: int, ticks: int, repeats: int) -> tuple[float, int]:
+    est = make_estimator(cfg, dt, dof)
+    assert est is not None
+    rng = np.random.default_rng(0)
+    fill = (round(cfg.lag_max_s / dt) + round(max(cfg.window_s, 7 * cfg.forget_s) / dt)) + 100
+    n = fill + ticks * repeats + 10
+    chips = np.repeat(rng.normal(size=(n // 20 + 1, dof)), 20, axis=0)[:n]  # 20 ms chips: broadband, excited
+    values: list = chips[:, 0].tolist() if dof == 1 else list(chips)  # floats for 1 DOF, as the port feeds them
+    delay = round(0.5 * cfg.lag_max_s / dt)
+    zero = 0.0 if dof == 1 else np.zeros(dof)
+    state = {"j": 0}
+
+    def tick() -> None:
+        j = state["j"]
+        k = j - delay
+        if k >= 0:
+            est.on_packet(k, values[k], delay * dt)
+        est.on_tick(j, values[k] if k >= 0 else zero)
+        state["j"] = j + 1
+
+    for _ in range(fill):
+        tick()
+    us = _median_per_call(tick, ticks, repeats)
+    return us, getattr(est, "n_lags", 0)
+
+
 class _SharedCodeMaster(MasterStation):
     """The master running ``Station``'s per-tick code itself, not its own copy (see ``own_code``)."""
 
@@ -101,21 +163,32 @@ class _SharedCodeSlave(SlaveStation):
     _row = Station._row
 
 
-def bench_simulator(scenarios: tuple[str, ...] = ("paper-fig9", "paper-fig4"), repeats: int = 3) -> list[dict]:
-    """60 s, 1 kHz, 1-DOF runs: wall time and speed as a multiple of real time (median of repeats).
+def bench_simulator(
+    scenarios: tuple[str, ...] = ("paper-fig9", "paper-fig4"), repeats: int = 3, dofs: tuple[int, ...] = (1, 7)
+) -> list[dict]:
+    """60 s, 1 kHz runs at each DOF (``run.dof``, the scenario's one reference on every joint): wall
+    time and speed as a multiple of real time (median of repeats); ``dof_over_1`` is the step's cost
+    against the same scenario's 1-DOF row of this run (issue 18: at most 2× at 7 DOF).
 
-    A last row runs the first scenario again with stations that share ``Station``'s per-tick code
-    instead of binding their own copies (``own_code``): what the copies are kept for."""
-    rows = [_simulator_row(name, repeats, "own code", None) for name in scenarios]
-    rows.append(_simulator_row(scenarios[0], repeats, "shared code", (_SharedCodeMaster, _SharedCodeSlave)))
+    A last row runs the first scenario again, at 1 DOF, with stations that share ``Station``'s
+    per-tick code instead of binding their own copies (``own_code``): what the copies are kept for."""
+    rows = []
+    for name in scenarios:
+        first = None
+        for dof in dofs:
+            row = _simulator_row(name, repeats, "own code", None, dof)
+            first = row if first is None else first
+            row["dof_over_1"] = row["cpu_us_per_tick"] / first["cpu_us_per_tick"] if first["dof"] == 1 else None
+            rows.append(row)
+    rows.append(_simulator_row(scenarios[0], repeats, "shared code", (_SharedCodeMaster, _SharedCodeSlave), 1))
     return rows
 
 
 def _simulator_row(
-    name: str, repeats: int, stations: str, classes: tuple[type[MasterStation], type[SlaveStation]] | None
+    name: str, repeats: int, stations: str, classes: tuple[type[MasterStation], type[SlaveStation]] | None, dof: int = 1
 ) -> dict:
     sc = load_scenario(name)
-    sc = replace(sc, run=replace(sc.run, duration_s=60.0))
+    sc = replace(sc, run=replace(sc.run, duration_s=60.0, dof=dof))
     walls, cpus = [], []
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
@@ -126,6 +199,7 @@ def _simulator_row(
     return {
         "scenario": name,
         "mode": sc.control.mode,
+        "dof": dof,
         "stations": stations,
         "sim_s": 60.0,
         "wall_s": wall,
@@ -137,6 +211,8 @@ def _simulator_row(
 
 
 def _cell(value: object, fmt: str) -> str:
+    if value is None:
+        return "–"  # not measured for this row
     return format(value, fmt) if isinstance(value, int | float) and not isinstance(value, bool) else str(value)
 
 
@@ -250,7 +326,7 @@ def _latency(args: argparse.Namespace) -> list[dict]:
 
 
 _RUNNERS: dict[str, Callable[[argparse.Namespace], list[dict] | dict[str, list[dict]]]] = {
-    "id": lambda a: bench_identification(),
+    "id": lambda a: {"id": bench_identification(), "id-dof": bench_identification_dof()},
     "sim": lambda a: bench_simulator(),
     "stack": _stack,
     "loops": _loops,
@@ -293,6 +369,18 @@ _LAYOUT = {
             ("naive_full_recorrelation_us_per_tick", "naive re-corr.", ".0f"),
             ("fft_over_recursive", "FFT/rec.", ".1f"),
             ("naive_over_recursive", "naive/rec.", ".0f"),
+        ],
+    ),
+    "id-dof": (
+        "Delay identification at the scenario's settings, 1 joint beside 7: µs per tick at its rate (median, amortised)",
+        [
+            ("scenario", "scenario", "s"),
+            ("estimator", "estimator", "s"),
+            ("dof", "DOF", "d"),
+            ("decimation", "decimation", "d"),
+            ("lags", "lags", "d"),
+            ("us_per_tick", "µs/tick", ".2f"),
+            ("dof_over_1", "× 1 DOF", ".2f"),
         ],
     ),
     "writer": (
@@ -341,15 +429,17 @@ _LAYOUT = {
         ],
     ),
     "sim": (
-        "Lockstep simulator, 60 s at 1 kHz, 1 DOF",
+        "Lockstep simulator, 60 s at 1 kHz",
         [
             ("scenario", "scenario", "s"),
             ("mode", "mode", "s"),
+            ("dof", "DOF", "d"),
             ("stations", "stations", "s"),
             ("wall_s", "wall [s]", ".2f"),
             ("x_realtime", "× real time", ".1f"),
             ("us_per_tick", "µs/tick", ".1f"),
             ("cpu_us_per_tick", "CPU µs/tick", ".1f"),
+            ("dof_over_1", "CPU × 1 DOF", ".2f"),
         ],
     ),
     "stack": (
