@@ -17,7 +17,6 @@ import argparse
 import json
 import math
 import os
-import resource
 import sys
 import time
 from dataclasses import dataclass
@@ -30,6 +29,7 @@ from zenoh.handlers import RingChannel
 from wavetele.analysis.foxglove_layout import layout
 from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
+from wavetele.kit.cpu import own_cpu_seconds
 from wavetele.kit.shutdown import GracefulStop
 from wavetele.kit.zenoh_session import open_session, zenoh_config
 from wavetele.view.feed import LiveFeed, LiveMessage, level_of
@@ -154,7 +154,7 @@ def run(cfg: ViewConfig, zconf: zenoh.Config) -> int:
     finally:
         server.stop()
     wall = time.monotonic() - started
-    summary = {**feed.summary(), "port": port, "wall_s": wall, "cpu_s": _own_cpu_s(), "channels": len(publish.channels)}
+    summary = {**feed.summary(), "port": port, "wall_s": wall, "cpu_s": own_cpu_seconds(), "channels": len(publish.channels)}
     if cfg.summary_json is not None:
         _write_atomic(cfg.summary_json, json.dumps(summary, indent=1) + "\n")
     sent = sum(feed.sent.values())
@@ -164,11 +164,6 @@ def run(cfg: ViewConfig, zconf: zenoh.Config) -> int:
         f"{missed} batches missed (ring full)" + (f", {sum(feed.undecodable.values())} undecodable" if feed.undecodable else "")
     )
     return 0
-
-
-def _own_cpu_s() -> float:
-    r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
 
 
 def main(args: argparse.Namespace) -> int:
