@@ -22,6 +22,12 @@ Definitions (every value is ``None`` when the run gives nothing to measure it on
   (``e_remote``). A negative observer is where a passivity controller (TDPA) would act.
 * ``delay_id_*`` — beyond RMSE, bias, outlier rate and settle time: mean and 95th
   percentile of ``|τ̂ − T_f|`` once locked, the share of time locked, the time to first lock.
+  ``delay_id_rmse_moving_s`` / ``delay_id_rmse_still_s`` split ``delay_id_rmse_s`` (the same
+  ticks, once locked) by whether the correlation window contains motion: at t the slave's window
+  holds what the master sent over [t − T_f(t) − identification.window_s, t − T_f(t)]; the tick is
+  *moving* if the master's speed (largest over DOFs) reaches ``MOVING_SPEED_M_S`` somewhere in
+  that span, *still* otherwise; ``delay_id_moving_fraction`` is the share of moving ticks. A delay
+  change while nothing moves cannot be seen, so the still RMSE is the estimator's blind spot.
 * ``sigma_*`` — the share of time σ is non-zero, negative and positive, the mean ``|σ|``;
   ``delta_max_abs`` and ``correction_max_abs`` bound what the compensator saw and injected.
 """
@@ -34,9 +40,10 @@ import numpy as np
 from wavetele.common.metrics import aligned_error, stack_dofs
 from wavetele.common.scenario import Scenario
 
-__all__ = ["DRIFT_SETTLE_S", "EXTENDED_KEYS", "extended_metrics"]
+__all__ = ["DRIFT_SETTLE_S", "EXTENDED_KEYS", "MOVING_SPEED_M_S", "extended_metrics", "moving_windows"]
 
 DRIFT_SETTLE_S = 3.0
+MOVING_SPEED_M_S = 0.01  # 1 cm/s: well above a resting device's creep, well below a deliberate move
 FINAL_SHARE = 0.1
 EXTENDED_KEYS = (
     "error_mean_m",
@@ -60,6 +67,9 @@ EXTENDED_KEYS = (
     "delay_id_p95_s",
     "delay_id_locked_fraction",
     "delay_id_first_lock_s",
+    "delay_id_rmse_moving_s",
+    "delay_id_rmse_still_s",
+    "delay_id_moving_fraction",
     "sigma_nonzero_fraction",
     "sigma_negative_fraction",
     "sigma_positive_fraction",
@@ -84,6 +94,7 @@ def extended_metrics(series: dict[str, np.ndarray], scenario: Scenario) -> dict:
     out.update(_contact_force(t, series, _contact_axis(scenario)))
     out.update(_energies(series))
     out.update(_identification(t, series, tau_f, first))
+    out.update(_identification_moving(t, series, tau_f, first, scenario.identification.window_s))
     out.update(_sigma(series))
     return out
 
@@ -177,6 +188,36 @@ def _identification(t: np.ndarray, series: dict[str, np.ndarray], tau_f: np.ndar
         "delay_id_p95_s": _finite_or_none(float(np.percentile(e, 95))),
         "delay_id_locked_fraction": float(np.mean(after)),
         "delay_id_first_lock_s": float(t[a] - t[first]),
+    }
+
+
+def moving_windows(t: np.ndarray, speed: np.ndarray, delay: np.ndarray, window_s: float) -> np.ndarray:
+    """Per tick: does the span [t − delay − window_s, t − delay] of send times hold a speed ≥ MOVING_SPEED_M_S?"""
+    dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
+    fast = np.concatenate([[0], np.cumsum(speed >= MOVING_SPEED_M_S)])
+    hi = np.floor((t - delay - t[0]) / dt + 1e-9).astype(int)  # last tick of the span
+    lo = np.ceil((t - delay - window_s - t[0]) / dt - 1e-9).astype(int)  # its first
+    lo, hi = np.clip(lo, 0, len(t)), np.clip(hi + 1, 0, len(t))
+    return fast[np.maximum(hi, lo)] - fast[lo] > 0
+
+
+def _identification_moving(t: np.ndarray, series: dict[str, np.ndarray], tau_f: np.ndarray, first: int, window_s: float) -> dict:
+    locked = np.flatnonzero(np.asarray(series["slave.tau_locked"]) > 0)
+    none = dict.fromkeys(("delay_id_rmse_moving_s", "delay_id_rmse_still_s", "delay_id_moving_fraction"))
+    if not locked.size or first >= len(t):
+        return none
+    a = max(int(locked[0]), first)  # the ticks of delay_id_rmse_s
+    speed = np.max(np.abs(stack_dofs(series, "master.v")), axis=1)
+    moving = moving_windows(t, speed, tau_f, window_s)[a:]
+    e = np.asarray(series["slave.tau_hat"], dtype=float)[a:] - tau_f[a:]
+
+    def rms(x: np.ndarray) -> float | None:
+        return _finite_or_none(float(np.sqrt(np.mean(x**2)))) if x.size else None
+
+    return {
+        "delay_id_rmse_moving_s": rms(e[moving]),
+        "delay_id_rmse_still_s": rms(e[~moving]),
+        "delay_id_moving_fraction": float(np.mean(moving)),
     }
 
 

@@ -11,7 +11,7 @@ from typing import Literal
 
 import numpy as np
 from wavetele.common.config import param
-from wavetele.common.signals import RefFn
+from wavetele.common.signals import JointRefFn
 from wavetele.common.waves import Vec, clip_norm, zeros
 
 __all__ = ["Environment", "FreeSpace", "MassDamper", "Operator", "Wall", "environment_force"]
@@ -34,7 +34,7 @@ class MassDamper:
 class Operator:
     """A human operator as a PD spring pulling the master toward a reference: F_h = k(r − x) − c·ẋ."""
 
-    def __init__(self, reference: RefFn, kp: float, kd: float, force_limit: float, dof: int):
+    def __init__(self, reference: JointRefFn, kp: float, kd: float, force_limit: float, dof: int):
         self.reference = reference
         self.kp = kp
         self.kd = kd
@@ -42,9 +42,9 @@ class Operator:
         self.dof = dof
 
     def act(self, t: float, x: Vec, v: Vec) -> tuple[Vec, Vec]:
-        """The reference at ``t`` (the same on every DOF) and the hand force toward it."""
+        """The reference at ``t`` (one per DOF, or a float for all alike) and the hand force toward it."""
         r = self.reference(t)
-        if self.dof != 1:
+        if self.dof != 1 and not isinstance(r, np.ndarray):
             r = np.full(self.dof, r)
         return r, clip_norm(self.kp * (r - x) - self.kd * v, self.force_limit)
 

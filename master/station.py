@@ -10,6 +10,7 @@ from wavetele.common.packets import FLAG_FADING, M2S
 from wavetele.common.plant import MassDamper, Operator
 from wavetele.common.scenario import Scenario
 from wavetele.common.schemes import make_master_coupler
+from wavetele.common.signals import build_reference
 from wavetele.common.station import MASTER_FIELDS, Station, own_code
 from wavetele.common.waves import Vec, clip_norm, impedance, zeros
 
@@ -28,7 +29,7 @@ class MasterStation(Station):
         m = sc.master
         self.plant = MassDamper(m.mass_kg, m.damping_ns_m, self.dof)
         op = sc.operator
-        self.operator = Operator(op.reference.build(), op.kp_n_m, op.kd_ns_m, op.force_limit_n, self.dof)
+        self.operator = Operator(build_reference(op.reference, self.dof), op.kp_n_m, op.kd_ns_m, op.force_limit_n, self.dof)
         self.coupler: MasterCoupler = make_master_coupler(sc, impedance(sc.control.b, self.dof))
         self.fade = 1.0
         self._fade_step = sc.dt / sc.safety.fade_s

@@ -20,6 +20,7 @@ def _series(duration_s: float = 21.0, delay_s: float = 0.5) -> dict[str, np.ndar
         "master.t": t,
         "master.ref": zero.copy(),
         "master.x": zero.copy(),
+        "master.v": zero.copy(),
         "slave.x": zero.copy(),
         "net.fwd_delay": np.full_like(t, delay_s),
         "net.bwd_delay": np.full_like(t, delay_s),
