@@ -174,3 +174,12 @@ def test_the_person_scenario_runs_with_a_min_jerk_operator_and_reports_both_rmse
     m = extended_metrics(s, short)
     assert m["delay_id_moving_fraction"] is not None and 0.0 < m["delay_id_moving_fraction"] <= 1.0
     assert m["delay_id_rmse_moving_s"] is not None
+
+
+def test_a_two_joint_run_gives_each_joint_its_own_reach_and_keeps_joint_zero():
+    sc = replace_path(replace_path(load_scenario("paper-fig9-person"), "run.duration_s", 6.0), "run.dof", 2)
+    s = simulate(sc).series
+    f = sc.operator.reference.build()
+    assert np.array_equal(s["master.ref.0"], [f(x) for x in s["master.t"]])
+    assert not np.array_equal(s["master.ref.1"], s["master.ref.0"])
+    assert np.all(np.isfinite(s["master.x.1"])) and np.max(np.abs(s["master.x.1"])) > 0.01
