@@ -11,6 +11,8 @@ import argparse
 import importlib
 import sys
 
+from wavetele.kit.log_args import ensure_verbosity_args, verbosity
+
 # subcommand → light module with ``register(subparsers)``; each sets ``func(args) -> int``
 COMMANDS = {
     "sim": "wavetele.sim.command_args",
@@ -46,22 +48,35 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for module in COMMANDS.values():
         importlib.import_module(module).register(sub)
+    for leaf in _leaves(parser):  # -v/-q on every command, nested ones included
+        ensure_verbosity_args(leaf)
     return parser
+
+
+def _leaves(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
+    subs = [p for a in parser._actions if isinstance(a, argparse._SubParsersAction) for p in a.choices.values()]
+    return [leaf for p in subs for leaf in _leaves(p)] if subs else [parser]
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     from wavetele.common.config import ConfigError  # after parsing: --help never needs it
+    from wavetele.kit.logs import configure
 
+    logs = configure(args.command, verbosity(args))  # stderr as before, through `logging` (wavetele.kit.logs)
     try:
         return int(args.func(args) or 0)
     except ConfigError as exc:
+        logs.flush()
         print(f"wavetele {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        logs.flush()
         print(f"wavetele {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        logs.close()
 
 
 if __name__ == "__main__":

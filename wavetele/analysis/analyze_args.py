@@ -21,6 +21,7 @@ import argparse
 from pathlib import Path
 
 from wavetele.kit.lazy import LazyCommand
+from wavetele.kit.log_args import add_verbosity_args
 
 __all__ = ["ESTIMATORS", "register"]
 
@@ -40,5 +41,5 @@ def register(sub) -> None:
     )
     p.add_argument("--scenario", help="scenario TOML or shipped name to use instead of the recorded one")
     p.add_argument("--estimators", nargs="+", choices=ESTIMATORS, default=list(ESTIMATORS), help="offline estimators to run")
-    p.add_argument("--quiet", action="store_true", help="no progress line")
+    add_verbosity_args(p, quiet_help="no progress line")
     p.set_defaults(func=LazyCommand("wavetele.analysis.analyze:main"))

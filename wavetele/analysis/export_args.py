@@ -13,6 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from wavetele.kit.lazy import LazyCommand
+from wavetele.kit.log_args import add_verbosity_args
 
 __all__ = ["register"]
 
@@ -35,5 +36,5 @@ def register(sub) -> None:
     )
     p.add_argument("--keys", action="append", metavar="GLOB", help="only these keys (repeatable; e.g. 'state/*')")
     p.add_argument("--exclude", action="append", default=[], metavar="GLOB", help="leave these keys out (repeatable)")
-    p.add_argument("--quiet", action="store_true", help="no progress line")
+    add_verbosity_args(p, quiet_help="no progress line")
     p.set_defaults(func=LazyCommand("wavetele.analysis.export:main"))

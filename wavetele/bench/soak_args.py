@@ -25,6 +25,7 @@ import argparse
 from pathlib import Path
 
 from wavetele.kit.lazy import LazyCommand
+from wavetele.kit.log_args import add_verbosity_args
 
 __all__ = ["register"]
 
@@ -50,5 +51,5 @@ def register(sub) -> None:
         "--warmup-s", type=float, help="memory growth is measured after this (default: 20 %% of the run, at most 60 s)"
     )
     p.add_argument("--max-growth-mib", type=float, default=5.0, help="allowed growth per process after the warm-up (default 5)")
-    p.add_argument("--quiet", action="store_true")
+    add_verbosity_args(p)
     p.set_defaults(func=LazyCommand("wavetele.bench.soak:main"))

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from wavetele.kit.log_args import add_verbosity_args
 from wavetele.kit.zenoh_args import add_zenoh_args
 
 __all__ = ["DEFAULT_SCENARIO", "add_station_args"]
@@ -33,7 +34,7 @@ def add_station_args(p: argparse.ArgumentParser, role: str) -> None:
     )
     p.add_argument("--telemetry-every", type=int, default=1, metavar="N", help="publish state every N ticks (default 1)")
     p.add_argument("--summary-json", type=Path, metavar="FILE", help="also write the exit summary as JSON")
-    p.add_argument("--quiet", action="store_true", help="only errors on stderr")
+    add_verbosity_args(p, quiet_help="no closing summary line")
     p.add_argument(
         "--rt-priority",
         type=int,

@@ -27,6 +27,7 @@ import textwrap
 from pathlib import Path
 
 from wavetele.kit.lazy import LazyCommand
+from wavetele.kit.log_args import add_verbosity_args
 from wavetele.kit.zenoh_args import add_zenoh_args
 
 __all__ = ["CHUNK_KIB", "FLUSH_S", "MIN_FREE_MIB", "QUEUE_MIB", "register"]
@@ -64,7 +65,7 @@ def register(sub) -> None:
     p.add_argument("--flush-s", type=float, default=FLUSH_S, metavar="S", help="flush period (what a kill loses)")
     p.add_argument("--chunk-kib", type=int, default=CHUNK_KIB, metavar="KIB", help="uncompressed chunk size")
     p.add_argument("--min-free-mib", type=float, default=MIN_FREE_MIB, metavar="MIB", help="free disk needed to start")
-    p.add_argument("--quiet", action="store_true", help="no start and summary lines")
+    add_verbosity_args(p, quiet_help="no start and summary lines")
     p.add_argument(
         "--rt-priority",
         type=int,

@@ -26,6 +26,7 @@ import argparse
 from pathlib import Path
 
 from wavetele.kit.lazy import LazyCommand
+from wavetele.kit.log_args import add_verbosity_args
 from wavetele.kit.zenoh_args import add_zenoh_args
 
 __all__ = ["register"]
@@ -81,6 +82,6 @@ def register(sub) -> None:
         help="wait up to S seconds for a subscriber on every key before starting",
     )
     p.add_argument("--report", type=Path, metavar="FILE", help="also write the closing report to FILE (one JSON file)")
-    p.add_argument("--quiet", action="store_true", help="only the closing report")
+    add_verbosity_args(p, quiet_help="only the closing report")
     add_zenoh_args(p, short_listen=False)  # -l is --loop, as in ros2 bag play
     p.set_defaults(func=LazyCommand("wavetele.recording.replay:main"))

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from wavetele.common.modes import MODES
 from wavetele.kit.lazy import LazyCommand
+from wavetele.kit.log_args import add_verbosity_args
 
 __all__ = ["add_scenario_args", "register"]
 
@@ -27,5 +28,5 @@ def register(sub) -> None:
     p.add_argument(
         "-o", "--out", type=Path, metavar="DIR", help="output folder for its several files (default: out/sim-<name>-<mode>)"
     )
-    p.add_argument("--quiet", action="store_true", help="no progress line")
+    add_verbosity_args(p, quiet_help="no progress line")
     p.set_defaults(func=LazyCommand("wavetele.sim.command:run_cli"))

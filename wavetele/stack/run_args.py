@@ -12,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from wavetele.kit.lazy import LazyCommand
+from wavetele.kit.log_args import add_verbosity_args
 from wavetele.kit.station_args import DEFAULT_SCENARIO
 from wavetele.netem.impairment_args import add_impairment_args
 from wavetele.view.server_args import DEFAULT_PORT as VIEW_PORT
@@ -38,7 +39,7 @@ def register(sub) -> None:
     )
     p.add_argument("--session", help="session name (default: a fresh random one)")
     p.add_argument("--no-netem", action="store_true", help="connect master and slave directly")
-    p.add_argument("--quiet", action="store_true", help="no status line")
+    add_verbosity_args(p, quiet_help="no status line")
     p.add_argument(
         "--view",
         nargs="?",

@@ -14,6 +14,7 @@ import os
 from pathlib import Path
 
 from wavetele.kit.lazy import LazyCommand
+from wavetele.kit.log_args import add_verbosity_args
 
 __all__ = ["register"]
 
@@ -36,5 +37,5 @@ def register(sub) -> None:
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel simulations (default: all cores)")
     p.add_argument("--rerun", action="store_true", help="simulate every run again, even those already stored")
     p.add_argument("--dry-run", action="store_true", help="only plan: print the runs per spec, stored and to simulate")
-    p.add_argument("--quiet", action="store_true", help="no progress line")
+    add_verbosity_args(p, quiet_help="no progress line")
     p.set_defaults(func=LazyCommand("wavetele.study.command:main"))

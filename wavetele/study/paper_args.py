@@ -12,6 +12,7 @@ import os
 from pathlib import Path
 
 from wavetele.kit.lazy import LazyCommand
+from wavetele.kit.log_args import add_verbosity_args
 
 __all__ = ["register"]
 
@@ -27,5 +28,5 @@ def register(sub) -> None:
         help="output folder for paper.md and its figures (default: out/paper)",
     )
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel simulations (default: all cores)")
-    p.add_argument("--quiet", action="store_true")
+    add_verbosity_args(p)
     p.set_defaults(func=LazyCommand("wavetele.study.paper:main"))

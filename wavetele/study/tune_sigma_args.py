@@ -22,6 +22,7 @@ import os
 from pathlib import Path
 
 from wavetele.kit.lazy import LazyCommand
+from wavetele.kit.log_args import add_verbosity_args
 
 __all__ = ["BASE", "DURATION_S", "register"]
 
@@ -44,5 +45,5 @@ def register(sub) -> None:
         metavar="FILE",
         help="the schedule JSON to write (one file; default: out/sigma_schedule.json)",
     )
-    p.add_argument("--quiet", action="store_true")
+    add_verbosity_args(p)
     p.set_defaults(func=LazyCommand("wavetele.study.tune_sigma:main"))

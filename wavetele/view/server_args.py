@@ -18,6 +18,7 @@ import argparse
 from pathlib import Path
 
 from wavetele.kit.lazy import LazyCommand
+from wavetele.kit.log_args import add_verbosity_args
 from wavetele.kit.zenoh_args import add_zenoh_args
 
 __all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "DEFAULT_RATE_HZ", "register"]
@@ -49,6 +50,6 @@ def register(sub) -> None:
     )
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: at SIGINT/SIGTERM)")
     p.add_argument("--summary-json", type=Path, metavar="FILE", help="write the exit summary (counters) here")
-    p.add_argument("--quiet", action="store_true", help="no start and summary lines")
+    add_verbosity_args(p, quiet_help="no start and summary lines")
     add_zenoh_args(p)
     p.set_defaults(func=LazyCommand("wavetele.view.server:main"))
