@@ -11,6 +11,7 @@
 | ``netem/state`` | netem | configuration and counters, once a second (msgpack) |
 | ``clock/master``, ``clock/slave`` | master, slave (queryables) | NTP-style four-timestamp replies |
 | ``meta/<role>`` | every process | session parameters, once a second (msgpack) |
+| ``log/<role>`` | every process (``wavetele.kit.logs``) | one ``logging`` record per message (msgpack: ``t_ns``, ``level``, ``name``, ``msg``…), a few a second at most |
 | ``record/status`` | recorder (queryable) | live counters: messages, drops, queue (JSON) |
 | ``alive/<role>`` | every process (liveliness token) | — |
 """
@@ -107,8 +108,8 @@ class SessionKeys:
 
     @property
     def recorded(self) -> tuple[str, ...]:
-        """What a recorder subscribes to: batches, meta and netem's reports, not the real-time wave keys or status."""
-        return (f"{self.base}/state/*", f"{self.base}/netem/*", f"{self.base}/meta/*")
+        """What a recorder subscribes to: batches, meta, netem's reports and the logs, not the real-time wave keys or status."""
+        return (f"{self.base}/state/*", f"{self.base}/netem/*", f"{self.base}/meta/*", f"{self.base}/log/*")
 
     def sent(self, direction: str) -> str:
         return f"{self.base}/{direction}/sent"
@@ -127,6 +128,9 @@ class SessionKeys:
 
     def meta(self, role: str) -> str:
         return f"{self.base}/meta/{role}"
+
+    def log(self, role: str) -> str:
+        return f"{self.base}/log/{role}"
 
     def alive(self, role: str) -> str:
         return f"{self.base}/alive/{role}"

@@ -8,13 +8,13 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import logging
 import os
 import resource
 import socket
 import sys
 import threading
 import time
-import traceback
 from collections import deque
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -35,6 +35,7 @@ from wavetele.netem.tc_words import apply_impairment_args, clauses_of
 from zenoh.handlers import FifoChannel
 
 from wavetele import __version__
+from wavetele.kit.logs import publish_logs
 from wavetele.kit.outbox import BatchOutbox
 from wavetele.kit.realtime import make_io_realtime
 from wavetele.kit.record_barrier import RECORD_WAIT_S, RecorderWatch, wait_until_recorded
@@ -46,6 +47,8 @@ from wavetele.kit.zenoh_session import (
     open_session,
     zenoh_config,
 )
+
+log = logging.getLogger(__name__)  # through wavetele.kit.logs: queued, written by its own thread
 
 __all__ = ["ProxyConfig", "default_pairs", "format_summary", "parse_pair", "run"]
 
@@ -261,10 +264,7 @@ class _Proxy:
         kind = type(exc).__name__
         if kind not in self._error_kinds:
             self._error_kinds.add(kind)
-            print(
-                f"netem: error (counted, further ones of this kind not shown): {''.join(traceback.format_exception(exc))}",
-                file=sys.stderr,
-            )
+            log.error("%s (counted, further ones of this kind not shown)", kind, exc_info=exc)
 
     def _on_query(self, query: zenoh.Query) -> None:
         try:
@@ -273,10 +273,7 @@ class _Proxy:
                 if payload.strip():
                     new = apply_update(self.netem.net, payload)
                     self.netem.reconfigure(new)
-                    print(
-                        f"netem: configuration updated by {payload.decode('utf-8', 'replace')} → {self.netem.config_hash}",
-                        file=sys.stderr,
-                    )
+                    log.info("configuration updated by %s → %s", payload.decode("utf-8", "replace"), self.netem.config_hash)
                 text = json.dumps(self.netem.config_dict)
             query.reply(self.keys.netem_control, text)
         except ConfigError as exc:
@@ -334,15 +331,18 @@ def run(cfg: ProxyConfig, conf: zenoh.Config) -> int:
     conf.insert_json5("timestamping/enabled", "true")  # Zenoh stamps each sample on ingress: the arrival time
     make_io_realtime(cfg.rt_priority)  # refused or not, the release thread's own call reports it
     try:
-        with GracefulStop("netem") as stop, open_session(conf) as session:
+        with (
+            GracefulStop("netem") as stop,
+            open_session(conf) as session,
+            publish_logs(session, SessionKeys(cfg.session).log("netem"), "netem"),
+        ):
             proxy = _Proxy(cfg, session, clock, epoch_ns)
             proxy.start()
             gc.freeze()  # what exists now is permanent: full collections no longer walk it
-            print(_banner(proxy), file=sys.stderr, flush=True)
+            log.info(_banner(proxy))
             while not stop.is_set():
                 if not proxy.scheduler.running:
-                    failure = "".join(traceback.format_exception(proxy.scheduler.failure))
-                    print(f"netem: the release thread failed: {failure}", file=sys.stderr)
+                    log.error("the release thread failed", exc_info=proxy.scheduler.failure)
                     return 1
                 proxy.report()
                 stop.event.wait(cfg.report_period_s)
@@ -353,7 +353,7 @@ def run(cfg: ProxyConfig, conf: zenoh.Config) -> int:
             print(format_summary(state, drained=cfg.drain), flush=True)
             if cfg.summary_json:
                 cfg.summary_json.write_text(json.dumps(summary_of(proxy, state, recorded), indent=2) + "\n", encoding="utf-8")
-            print(f"netem: recorder {recorded}", file=sys.stderr, flush=True)
+            log.info("recorder %s", recorded)
     finally:
         sys.setswitchinterval(switch)
     return 0
@@ -384,7 +384,7 @@ def _banner(proxy: _Proxy) -> str:
         pairs += (
             f"; release thread: {'normal scheduling (SCHED_FIFO ' + rt + ')' if rt else f'SCHED_FIFO {proxy.cfg.rt_priority}'}"
         )
-    return f"netem: session {proxy.cfg.session}, seed {net.seed}, config {proxy.netem.config_hash}, epoch_ns {proxy.epoch_ns}; {pairs}"
+    return f"session {proxy.cfg.session}, seed {net.seed}, config {proxy.netem.config_hash}, epoch_ns {proxy.epoch_ns}; {pairs}"
 
 
 def format_summary(state: dict[str, Any], *, drained: bool) -> str:
@@ -473,7 +473,7 @@ def _client(args: argparse.Namespace, conf: zenoh.Config) -> int:
         try:
             result = get_config(session, key) if args.get_config else set_config(session, key, args.set)
         except TimeoutError as exc:
-            print(f"wavetele netem: {exc}", file=sys.stderr)
+            log.error("%s", exc)
             return 1
     print(json.dumps(result, indent=2))
     return 0

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from mcap.well_known import MessageEncoding
 
-from wavetele.analysis.foxglove import LOG_SCHEMA, json_value, log_record, schema_for
+from wavetele.analysis.foxglove import LOG_SCHEMA, json_value, log_from_payload, log_record, schema_for
 from wavetele.analysis.foxglove_layout import layout
 from wavetele.analysis.foxglove_rules import foxglove_schema_errors
 from wavetele.common.config import ConfigError
@@ -41,7 +41,7 @@ def _schema_name(kind: str, topic: str) -> str:
 
 
 def _log_topic(topic: str) -> str:
-    """Where an alive channel's changes go as ``foxglove.Log``: ``/wavetele/<session>/log``, the one log topic of a
+    """Where the log records and an alive channel's changes go as ``foxglove.Log``: ``/wavetele/<session>/log``, the one log topic of a
     session (a Log panel renders one topic, as ROS's ``/rosout``; the live view sends the processes' lines there too)."""
     session = session_of(topic)
     return f"/wavetele/{session}/log" if session else "/log"
@@ -87,6 +87,16 @@ def export_foxglove(
     for i, m in enumerate(rec.messages(keys, exclude=exclude or ())):
         if (m.kind == "wave" and not isinstance(m.value, WavePacket)) or isinstance(m.value, bytes):
             result.skipped[m.topic] += 1
+            continue
+        if m.kind == "log":  # a process's logging record: on the one log topic only, as foxglove.Log
+            record = log_from_payload(m.value, m.log_ns)
+            if record is None:
+                result.skipped[m.topic] += 1
+                continue
+            log_topic = _log_topic(m.topic)
+            specs.log_topics.add(log_topic)
+            t_ns = record["timestamp"]["sec"] * 1_000_000_000 + record["timestamp"]["nsec"]
+            sink.write(log_topic, t_ns, json.dumps(record, separators=(",", ":")).encode(), t_ns)
             continue
         data = json.dumps(json_value(m.kind, m.value), separators=(",", ":"), allow_nan=False).encode()
         sink.write("/" + m.topic, m.log_ns, data, m.publish_ns, m.sequence)

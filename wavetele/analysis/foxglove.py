@@ -14,8 +14,9 @@ payload into a JSON object described here, and what changes on the way is:
 * telemetry fields ``x.0``, ``x.1``… of an n-DOF run become one array ``x`` (a Plot path reads
   ``.x[0]``; the dot would otherwise mean a nested field);
 * truth records gain ``applied_delay_s = (release_ns − arrival_ns)/1e9`` (delivered copies only);
-* liveliness changes are also written as ``foxglove.Log`` records (the well-known schema the
-  Log panel reads) on ``/wavetele/<session>/log``;
+* the processes' ``logging`` records (``log/<role>``: ``wavetele.kit.logs``) are written as
+  ``foxglove.Log`` (the well-known schema the Log panel reads) on the one log topic
+  ``/wavetele/<session>/log`` (``log_from_payload``), and so are liveliness changes;
 * a payload that is not a map becomes ``{"value": …}`` (Foxglove needs an object).
 
 State, meta, netem state and other maps get a schema inferred from the channel's first
@@ -39,6 +40,8 @@ __all__ = [
     "WAVE_SCHEMA",
     "infer_schema",
     "json_value",
+    "log_from_payload",
+    "log_level",
     "log_record",
     "schema_for",
     "state_schema",
@@ -157,6 +160,34 @@ KIND_SCHEMAS = {
     "log": LOG_SCHEMA,
 }
 """The schemas that do not depend on a channel's first message."""
+
+
+def log_level(levelno: object) -> str:
+    """The ``foxglove.Log`` level of a Python ``logging`` level number (``unknown`` if it is not one)."""
+    if not isinstance(levelno, int) or isinstance(levelno, bool) or levelno <= 0:
+        return "unknown"
+    for name, at_least in (("fatal", 50), ("error", 40), ("warning", 30), ("info", 20)):
+        if levelno >= at_least:
+            return name
+    return "debug"
+
+
+def log_from_payload(value: object, fallback_ns: int) -> dict | None:
+    """The ``foxglove.Log`` message of one ``log/<role>`` payload (``wavetele.kit.logs.log_payload``); None if the
+    payload is not one. The record's own time when it has one, else ``fallback_ns`` (the receive time)."""
+    if not isinstance(value, Mapping) or not isinstance(value.get("msg"), str):
+        return None
+    t = value.get("t_ns")
+    t_ns = t if isinstance(t, int) and not isinstance(t, bool) and t > 0 else fallback_ns
+    line = value.get("line")
+    return log_record(
+        t_ns,
+        log_level(value.get("level")),
+        value["msg"],
+        str(value.get("name", "")),
+        str(value.get("file", "")),
+        line if isinstance(line, int) and not isinstance(line, bool) and line >= 0 else 0,
+    )
 
 
 def log_record(t_ns: int, level: str, message: str, name: str, file: str = "", line: int = 0) -> dict:

@@ -32,6 +32,7 @@ from wavetele.kit.log_args import console_level
 
 __all__ = [
     "QUEUE_RECORDS",
+    "STDOUT",
     "BoundedQueueHandler",
     "LogPipe",
     "SessionLogHandler",
@@ -43,6 +44,7 @@ __all__ = [
 
 ROOT = "wavetele"  # every module's logger is below it (``wavetele.netem.proxy``, ``wavetele.kit.station_process``…)
 QUEUE_RECORDS = 1000  # records waiting for the thread: seconds of any real source, so only a flood is dropped
+STDOUT = {"stdout": True}  # ``log.info(line, extra=STDOUT)``: a command's own output line, to stdout as it is
 FLUSH_S = 1.0  # how long closing waits for the thread to hand on what is queued
 
 

@@ -1,18 +1,21 @@
-"""Logging that cannot flood: at most one line per reason per interval, with the count since."""
+"""Logging that cannot flood: at most one record per reason per interval, with the count since.
+
+Called from the station loops on every dropped packet: a counter per reason, and a ``logging``
+warning (queued, never written by the caller: ``wavetele.kit.logs``) once per interval.
+"""
 
 from __future__ import annotations
 
-import sys
+import logging
 import time
 
 __all__ = ["RateLimitedLog"]
 
 
 class RateLimitedLog:
-    def __init__(self, name: str, interval_s: float = 1.0, stream=None):
-        self.name = name
+    def __init__(self, logger: logging.Logger | str, interval_s: float = 1.0):
+        self.log = logging.getLogger(logger) if isinstance(logger, str) else logger
         self.interval_s = interval_s
-        self.stream = stream or sys.stderr
         self._last: dict[str, float] = {}
         self._pending: dict[str, int] = {}
 
@@ -22,5 +25,4 @@ class RateLimitedLog:
         if now - self._last.get(reason, -1e9) >= self.interval_s:
             n = self._pending.pop(reason)
             self._last[reason] = now
-            self.stream.write(f"{self.name}: dropped {n} packet(s): {reason}{' — ' + detail if detail else ''}\n")
-            self.stream.flush()
+            self.log.warning("dropped %d packet(s): %s%s", n, reason, " — " + detail if detail else "")

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import random
 import socket
@@ -42,6 +43,7 @@ from wavetele.common.station import Station, expand_fields
 from wavetele.common.telemetry import telemetry_names
 from wavetele.kit.clocksync import ClockResponder, ClockSync
 from wavetele.kit.cpu import own_cpu_seconds
+from wavetele.kit.logs import publish_logs
 from wavetele.kit.outbox import BatchOutbox
 from wavetele.kit.pacing import Pacer, SystemClock
 from wavetele.kit.ratelog import RateLimitedLog
@@ -66,7 +68,8 @@ __all__ = [
 
 INBOX_SAMPLES = 100_000  # Zenoh-side queue of arrivals (100 s at 1 kHz); the loop drains it every tick
 SWITCH_INTERVAL_S = 100e-6  # Python's default 5 ms would let the outbox thread hold the GIL that long against the loop
-_LOG = RateLimitedLog("station")
+log = logging.getLogger(__name__)  # through wavetele.kit.logs: a queue put, never I/O on the loop's thread
+_LOG = RateLimitedLog(log)
 
 
 @dataclass(frozen=True)
@@ -82,7 +85,7 @@ class StationProcessConfig:
     telemetry_every: int
     incarnation: int
     summary_json: Path | None
-    quiet: bool
+    quiet: bool  # -q given: kept for callers; what stderr shows is the logging level's business (kit.logs)
     rt_priority: int = 0
 
 
@@ -227,7 +230,7 @@ class StationLoop:
         alive = self.peer.alive()
         if alive != self.alive:
             self.alive = alive
-            self.say(f"peer {self.role.peer} {'present' if alive else 'lost'} at tick {k}")
+            (log.info if alive else log.warning)("peer %s %s at tick %d", self.role.peer, "present" if alive else "lost", k)
         pkt = station.step(k, packets, rx_ns=rx, send_ns=self.clock.now_ns(), peer_alive=alive)
         data = self.encode(pkt)
         self.wave_put(data)
@@ -262,12 +265,12 @@ def run_station(cfg: StationProcessConfig, zconf: zenoh.Config) -> int:
     keys = SessionKeys(cfg.session)
     clock = SystemClock(cfg.clock_offset_ns)
     period_ns = round(1e9 / sc.run.rate_hz)
-    say = (lambda msg: None) if cfg.quiet else (lambda msg: print(f"{name}: {msg}", file=sys.stderr, flush=True))
+    say = log.info
     make_io_realtime(cfg.rt_priority)  # refused or not, the loop's own call below reports it
     switch = sys.getswitchinterval()
     sys.setswitchinterval(SWITCH_INTERVAL_S)  # the outbox thread hands the GIL back within this when the loop wakes
     cpu0 = own_cpu_seconds()
-    with GracefulStop(name) as stop, open_session(zconf) as zs:
+    with GracefulStop(name) as stop, open_session(zconf) as zs, publish_logs(zs, keys.log(name), name):
         token = zs.liveliness().declare_token(keys.alive(name))
         in_key = keys.sent(role.in_dir) if cfg.direct else keys.recv(role.in_dir)
         sub = zs.declare_subscriber(in_key, FifoChannel(INBOX_SAMPLES))
@@ -318,7 +321,7 @@ def run_station(cfg: StationProcessConfig, zconf: zenoh.Config) -> int:
         flushed = outbox.close(RECORD_WAIT_S)
         recorded = wait_until_recorded(zs, keys, pubs["meta"], meta, timeout_s=RECORD_WAIT_S)
         if recorded.startswith("not") or not flushed:
-            say(f"the recorder lags: its file may lack this process's last messages ({recorded})")
+            log.warning("the recorder lags: its file may lack this process's last messages (%s)", recorded)
         summary = {
             "role": name,
             "stopped_by": stop.signal_name or "end",
@@ -338,12 +341,10 @@ def run_station(cfg: StationProcessConfig, zconf: zenoh.Config) -> int:
     sys.setswitchinterval(switch)
     if cfg.summary_json:
         cfg.summary_json.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-    if not cfg.quiet:
-        lp = summary["loop"]
-        print(
-            f"{name}: {lp['ticks']} ticks, late {lp['late_ticks']} ({lp['late_share']:.2%}), missed {lp['missed_deadlines']}, "
-            f"lateness p50/p99/max {lp['lateness_us_p50']:.0f}/{lp['lateness_us_p99']:.0f}/{lp['lateness_us_max']:.0f} µs, "
-            f"body p50/p99 {lp['body_us_p50']:.0f}/{lp['body_us_p99']:.0f} µs, drops {loop.drops or 'none'}",
-            file=sys.stderr,
-        )
+    lp = summary["loop"]
+    log.info(
+        f"{lp['ticks']} ticks, late {lp['late_ticks']} ({lp['late_share']:.2%}), missed {lp['missed_deadlines']}, "
+        f"lateness p50/p99/max {lp['lateness_us_p50']:.0f}/{lp['lateness_us_p99']:.0f}/{lp['lateness_us_max']:.0f} µs, "
+        f"body p50/p99 {lp['body_us_p50']:.0f}/{lp['body_us_p99']:.0f} µs, drops {loop.drops or 'none'}"
+    )
     return 0

@@ -11,6 +11,7 @@ unpacking them; the reader expands them (``wavetele.recording.expand``).
 | state | ``state/<role>`` (a batch: telemetry rows and the wave packets sent) | msgpack | receive time | — |
 | truth | ``netem/truth`` (a batch of truth rows) | msgpack | receive time | — |
 | meta | ``meta/<role>`` | msgpack | ``t_ns`` if present | — |
+| log | ``log/<role>`` (a ``logging`` record: ``wavetele.kit.logs``) | msgpack | ``t_ns`` | — |
 | netem-state, other | anything else | msgpack (json / octet-stream if not) | ``t_ns`` if present | — |
 | alive | ``alive/<role>`` (liveliness changes) | json ``{"alive": bool}`` | — | — |
 | wave | ``m2s/sent`` ``m2s/recv`` ``s2m/sent`` ``s2m/recv``: not recorded by default (each packet is in its sender's batch, its fate in netem's truth); ``wavetele record --all-keys`` records them | msgpack | ``t`` | ``seq`` |
@@ -47,7 +48,7 @@ __all__ = [
 
 LIBRARY = f"wavetele/{__version__}"
 WAVE_SUFFIXES = ("m2s/sent", "m2s/recv", "s2m/sent", "s2m/recv")
-KINDS = ("wave", "state", "truth", "meta", "netem-state", "alive", "other")
+KINDS = ("wave", "state", "truth", "meta", "netem-state", "alive", "log", "other")
 _U32 = 1 << 32
 _U64 = 1 << 64
 ALIVE_SCHEMA = {
@@ -66,7 +67,7 @@ def kind_of(topic: str) -> str:
     if rest in WAVE_SUFFIXES:
         return "wave"
     head = rest.split("/", 1)[0]
-    if head in ("state", "meta", "alive"):
+    if head in ("state", "meta", "alive", "log"):
         return head
     if rest == "netem/truth":
         return "truth"

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import logging
 import math
 import os
 import shutil
@@ -31,6 +32,7 @@ import zenoh
 from wavetele import __version__
 from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
+from wavetele.kit.logs import STDOUT, publish_logs
 from wavetele.kit.realtime import make_realtime
 from wavetele.kit.record_barrier import FINAL
 from wavetele.kit.shutdown import GracefulStop
@@ -40,6 +42,8 @@ from wavetele.recording.key_filter import KeyFilter, session_key_expr
 from wavetele.recording.layout import McapSink, alive_payload, kind_of, stamp, suffix_of
 from wavetele.recording.recorder_args import CHUNK_KIB, FLUSH_S, MIN_FREE_MIB, QUEUE_MIB
 from wavetele.recording.sample_ring import SampleRing
+
+log = logging.getLogger(__name__)  # through wavetele.kit.logs: queued, written by its own thread
 
 __all__ = ["RecordConfig", "Recorder", "key_filter", "open_output", "run"]
 
@@ -346,11 +350,14 @@ def run(cfg: RecordConfig, zconf: zenoh.Config) -> int:
     map_large(128 << 10)
     sink = open_output(cfg)
     keys = SessionKeys(cfg.session)
-    say = (lambda msg: None) if cfg.quiet else (lambda msg: print(msg, flush=True))
     rec = Recorder(cfg, sink).start()
     stopped_by = "error"
     try:
-        with GracefulStop("record") as stop, open_session(zconf) as zs:
+        with (
+            GracefulStop("record") as stop,
+            open_session(zconf) as zs,
+            publish_logs(zs, keys.log("record"), "record"),  # its own records too, heard on log/* like the others'
+        ):
             wanted = rec.keys.subscriptions
             subs = [zs.declare_subscriber(k, partial(rec.on_sample, via=i)) for i, k in enumerate(wanted)]
             if not rec.keys.covers(keys.meta("*")):  # the final meta records still confirm (record_barrier), unstored
@@ -368,11 +375,12 @@ def run(cfg: RecordConfig, zconf: zenoh.Config) -> int:
                 "start_ns": rec.started_ns,
                 "out": str(cfg.out),
             }
-            say(
+            log.info(
                 f"record: recording {', '.join(wanted)}"
                 + (f" except {', '.join(cfg.exclude)}" if cfg.exclude else "")
                 + f" to {cfg.out}"
-                + (f" (SCHED_FIFO {cfg.rt_priority})" if cfg.rt_priority and not rt else "")
+                + (f" (SCHED_FIFO {cfg.rt_priority})" if cfg.rt_priority and not rt else ""),
+                extra=STDOUT,  # the start and summary lines always went to stdout
             )
             end = math.inf if cfg.duration_s is None else time.monotonic() + cfg.duration_s
             while not stop.is_set() and rec.error is None and time.monotonic() < end:
@@ -384,13 +392,12 @@ def run(cfg: RecordConfig, zconf: zenoh.Config) -> int:
     finally:
         rec.finish(stopped_by)
     if rec.error is not None:
-        print(
-            f"record: error: {rec.error}; the file holds everything up to the last flush — recover it with: "
-            f"wavetele recover {cfg.out} -o FIXED.mcap",
-            file=sys.stderr,
+        log.error(
+            f"{rec.error}; the file holds everything up to the last flush — recover it with: "
+            f"wavetele recover {cfg.out} -o FIXED.mcap"
         )
         return 1
-    say(rec.summary_line())
+    log.info(rec.summary_line(), extra=STDOUT)
     return 0
 
 

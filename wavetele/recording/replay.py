@@ -6,7 +6,9 @@ The command's description (its ``--help``) and flags: ``replay_args``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import logging
 import os
 import signal
 import sys
@@ -20,12 +22,15 @@ import zenoh
 
 from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
+from wavetele.kit.logs import publish_logs
 from wavetele.kit.pacing import Clock, Pacer, sleep_until_monotonic
 from wavetele.kit.record_barrier import RECORD_WAIT_S, wait_until_recorded
 from wavetele.kit.shutdown import GracefulStop
 from wavetele.kit.zenoh_session import declare_data_publisher, declare_wave_publisher, open_session, zenoh_config
 from wavetele.recording.layout import kind_of, session_of
 from wavetele.recording.reader import Recording, select_topics
+
+log = logging.getLogger(__name__)  # through wavetele.kit.logs: queued, written by its own thread
 
 __all__ = ["ReplayConfig", "ReplayReport", "load_schedule", "remap_key", "run"]
 
@@ -153,12 +158,22 @@ def _token_switch(zs: zenoh.Session, key: str, tokens: dict[str, zenoh.Livelines
     return put
 
 
+def _replay_logs(zs: zenoh.Session, keys: list[str]):
+    """Its own records on ``log/replay`` of the first session it replays into (none if it replays no session's keys)."""
+    for name in sorted({s for s in map(session_of, keys) if s is not None}):
+        try:
+            return publish_logs(zs, SessionKeys(name).log("replay"), "replay")
+        except ValueError:  # remapped to a key that is not a session's
+            continue
+    return contextlib.nullcontext()
+
+
 def _wait_to_start(stop: GracefulStop, say) -> None:
     go = threading.Event()
     previous = signal.signal(signal.SIGUSR1, lambda *_: go.set())
     try:
         how = "press Enter or " if sys.stdin.isatty() else ""
-        say(f"replay: paused; {how}send SIGUSR1 to start (kill -USR1 {os.getpid()})")
+        say(f"paused; {how}send SIGUSR1 to start (kill -USR1 {os.getpid()})")
         if sys.stdin.isatty():
             threading.Thread(target=lambda: (sys.stdin.readline(), go.set()), daemon=True).start()
         while not go.wait(0.05) and not stop.is_set():
@@ -170,12 +185,16 @@ def _wait_to_start(stop: GracefulStop, say) -> None:
 def run(cfg: ReplayConfig, zconf: zenoh.Config) -> ReplayReport:
     """Replay until the schedule ends (or forever with ``loop``) or a signal stops it."""
     schedule, span = load_schedule(cfg)
-    say = (lambda msg: None) if cfg.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    say = log.info
     keys = sorted({k for _, k, _ in schedule})
     errors: list[int] = []
     sent = loops = 0
     tokens: dict[str, zenoh.LivelinessToken] = {}
-    with GracefulStop("replay") as stop, open_session(zconf) as zs:
+    with (
+        GracefulStop("replay") as stop,
+        open_session(zconf) as zs,
+        _replay_logs(zs, keys),
+    ):
         pubs = {
             k: (declare_wave_publisher if kind_of(k) == "wave" else declare_data_publisher)(zs, k)
             for k in keys
@@ -187,10 +206,10 @@ def run(cfg: ReplayConfig, zconf: zenoh.Config) -> ReplayReport:
                 time.sleep(0.005)
             unmatched = [k for k, p in pubs.items() if not p.matching_status]
             if unmatched:
-                say(f"replay: no subscriber yet for {len(unmatched)} key(s) (e.g. {unmatched[0]}); starting anyway")
+                say(f"no subscriber yet for {len(unmatched)} key(s) (e.g. {unmatched[0]}); starting anyway")
         if cfg.start_paused:
             _wait_to_start(stop, say)
-        say(f"replay: {len(schedule)} samples on {len(keys)} keys, {span:.2f} s at rate {cfg.rate:g}")
+        say(f"{len(schedule)} samples on {len(keys)} keys, {span:.2f} s at rate {cfg.rate:g}")
         pacer = Pacer(1, _Monotonic())
         clock = pacer.clock
         # one pass lasts its span plus one mean spacing, so a loop keeps the rhythm across the seam

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import logging
 import os
 import secrets
 import signal
@@ -27,10 +28,14 @@ from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
 from wavetele.common.scenario import Scenario, scenario_from_args, scenario_path
 from wavetele.kit.cpu import CpuMeter, steady_window
+from wavetele.kit.log_args import verbosity
+from wavetele.kit.logs import STDOUT, publish_logs
 from wavetele.kit.progress import Progress
 from wavetele.kit.shutdown import GracefulStop
 from wavetele.kit.tomlout import dumps
 from wavetele.netem.tc_words import apply_impairment_args, clauses_of
+
+log = logging.getLogger(__name__)  # through wavetele.kit.logs: queued, written by its own thread
 
 __all__ = ["RunConfig", "free_port", "run"]
 
@@ -58,6 +63,7 @@ class RunConfig:
     probe: bool = True  # a bare probe loop beside the stations: the yardstick of their timing (``wavetele.kit.probe``)
     view_port: int | None = None  # serve the live view (``wavetele view``) on 127.0.0.1:PORT (0: a free one); None: no view
     extra_args: dict[str, list[str]] = field(default_factory=dict)  # role → extra CLI flags (tests)
+    verbose: int = 0  # -v given to run: each wavetele child gets as many (debug records in the recording too)
 
 
 @dataclass
@@ -125,8 +131,6 @@ def start_order(cfg: RunConfig, endpoint: str, start_ns: int) -> list[Child]:
             str(cfg.view_port),
             "--layout",
             str(cfg.out / "foxglove-layout.json"),
-            "--logs",
-            str(logs),
             "--summary-json",
             str(cfg.out / "view.summary.json"),
         ]
@@ -162,6 +166,8 @@ def start_order(cfg: RunConfig, endpoint: str, start_ns: int) -> list[Child]:
         argv = [*_cli(), role, sc_path, *dur, *timing, *direct, "--summary-json", str(cfg.out / f"{role}.summary.json"), *zflags]
         kids.append(Child(role, argv, logs / f"{role}.log"))
     for k in kids:
+        if cfg.verbose and k.role != "probe":
+            k.argv += ["-v"] * cfg.verbose
         k.argv += cfg.extra_args.get(k.role, [])
     return kids
 
@@ -221,10 +227,9 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
     conf.insert_json5("mode", '"router"')
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
-    say = print if cfg.status else (lambda *a, **k: None)
     failed: list[str] = []
     cpu: dict[str, float] = {}
-    with GracefulStop("run") as stop, zenoh.open(conf) as session:
+    with GracefulStop("run") as stop, zenoh.open(conf) as session, publish_logs(session, keys.log("run"), "run"):
         monitor = Monitor(session, keys)
         start_ns = time.time_ns() + 5_000_000_000
         kids = start_order(cfg, endpoint, start_ns)
@@ -245,11 +250,12 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
                     raise _Abort
                 time.sleep(0.02)
             if time.time_ns() > start_ns:
-                say("run: warning: processes became ready after the common start time", file=sys.stderr)
+                log.warning("processes became ready after the common start time")
             if cfg.view_port is not None:
-                say(
+                log.info(
                     f"run: live view on ws://127.0.0.1:{cfg.view_port} (Foxglove: Open connection → Foxglove WebSocket; "
-                    f"Layouts → Import from file: {cfg.out / 'foxglove-layout.json'})"
+                    f"Layouts → Import from file: {cfg.out / 'foxglove-layout.json'})",
+                    extra=STDOUT,  # a status line: on stdout, as before
                 )
             stations = [k for k in kids if k.role in ("master", "slave")]
             progress = Progress(f"run {cfg.scenario.run.name}", enabled=cfg.status)
@@ -282,7 +288,7 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
             if k.exit_code not in (0, None) and not any(f.startswith(k.role) for f in failed):
                 failed.append(f"{k.role} failed: {k.why()}")
     for f in failed:
-        print(f"run: {f}", file=sys.stderr)
+        log.error(f)
     metrics: dict = {}
     if cfg.record and (cfg.out / "run.mcap").exists():
         try:
@@ -292,7 +298,7 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
                 f"analysis of {cfg.out / 'run.mcap'} failed ({type(exc).__name__}: {exc}); "
                 f"the recording is intact, retry with: wavetele analyze {cfg.out / 'run.mcap'}"
             )
-            print(f"run: {failed[-1]}", file=sys.stderr)
+            log.error(failed[-1])
     if metrics:
         metrics["cpu"] = cpu
         code = _judge(cfg, metrics, failed)
@@ -370,10 +376,9 @@ def _judge(cfg: RunConfig, metrics: dict, failed: list[str]) -> int:
         return 1
     if not rec["complete"]:
         short = ", ".join(f"{k} {v['recorded']} of {v['produced']}" for k, v in rec["streams"].items() if v["missing"])
-        print(
-            f"run: WARNING: the recording is incomplete: {short or 'no producer counted anything'}; "
-            f"metrics.json says which (recording.streams); exit code {EXIT_INCOMPLETE}",
-            file=sys.stderr,
+        log.warning(
+            f"the recording is incomplete: {short or 'no producer counted anything'}; "
+            f"metrics.json says which (recording.streams); exit code {EXIT_INCOMPLETE}"
         )
         return EXIT_INCOMPLETE
     return 0
@@ -466,6 +471,7 @@ def main(args: argparse.Namespace) -> int:
         args.session or f"run-{secrets.token_hex(4)}",
         netem=not args.no_netem,
         status=not args.quiet,
+        verbose=max(0, verbosity(args)),
         rt_priority=args.rt_priority,
         view_port=args.view,
     )

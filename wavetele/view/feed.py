@@ -12,7 +12,8 @@ display's rate, and 2 000 JSON messages a second would cost the view more CPU th
 | ``netem/truth`` rows | one row per direction and fate every ``1/rate_hz`` (with ``applied_delay_s``) | ≤ 50 Hz each |
 | ``netem/state``, ``meta/<role>`` | every message | 1 Hz each |
 | a liveliness change | ``alive/<role>`` ``{"alive": …}``, and a ``foxglove.Log`` line on ``log`` | on change |
-| a process's output line | a ``foxglove.Log`` line on ``log`` (``name``: the process) | as written |
+| ``log/<role>`` (a process's ``logging`` record) | a ``foxglove.Log`` line on ``log`` (``name``: the process, its level) | as logged |
+| a line of ``DIR/<role>.log`` (``--logs``) | a ``foxglove.Log`` line on ``log`` (``name``: the file's role) | as written |
 
 Decimation keeps whole rows, never averages: every value shown is one a station had at that
 tick. The grid runs on the rows' clock, so the rate depends neither on batch size nor on
@@ -31,7 +32,7 @@ from typing import Any
 
 import msgpack
 
-from wavetele.analysis.foxglove import LOG_SCHEMA, json_value, log_record, schema_for
+from wavetele.analysis.foxglove import LOG_SCHEMA, json_value, log_from_payload, log_record, schema_for
 from wavetele.analysis.foxglove_rules import foxglove_schema_errors
 from wavetele.common.batch import unpack_batch
 from wavetele.common.keys import suffix_of
@@ -126,6 +127,12 @@ class LiveFeed:
             self.undecodable[key] += 1
             return []
         self.rows_in[key] += 1
+        if kind == "log":
+            record = log_from_payload(value, recv_ns)
+            if record is None:
+                self.undecodable[key] += 1
+                return []
+            return [self._log_message(record)]
         t = value.get("t_ns") if isinstance(value, dict) else None
         log_ns = t if isinstance(t, int) and not isinstance(t, bool) and t > 0 else recv_ns
         rest = suffix_of(key)
@@ -143,10 +150,14 @@ class LiveFeed:
 
     def log(self, t_ns: int, level: str, text: str, name: str) -> LiveMessage:
         """One ``foxglove.Log`` line on :attr:`log_topic`."""
+        return self._log_message(log_record(t_ns, level, text, name))
+
+    def _log_message(self, record: dict) -> LiveMessage:
         topic = self.log_topic
         self.schemas.setdefault(topic, LOG_SCHEMA)
         self.sent[topic] += 1
-        return LiveMessage(topic, t_ns, log_record(t_ns, level, text, name))
+        ts = record["timestamp"]
+        return LiveMessage(topic, ts["sec"] * 1_000_000_000 + ts["nsec"], record)
 
     # --- batches ---------------------------------------------------------------------------------
     def _batch(self, key: str, kind: str, data: bytes) -> list[LiveMessage]:

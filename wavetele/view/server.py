@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import os
 import resource
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,11 +30,14 @@ from zenoh.handlers import RingChannel
 from wavetele.analysis.foxglove_layout import layout
 from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
+from wavetele.kit.logs import STDOUT, publish_logs
 from wavetele.kit.shutdown import GracefulStop
 from wavetele.kit.zenoh_session import open_session, zenoh_config
 from wavetele.view.feed import LiveFeed, LiveMessage, level_of
 from wavetele.view.logs import LogTail
 from wavetele.view.server_args import DEFAULT_HOST, DEFAULT_PORT, DEFAULT_RATE_HZ
+
+log = logging.getLogger(__name__)  # through wavetele.kit.logs: queued, written by its own thread
 
 __all__ = ["ViewConfig", "run", "session_layout"]
 
@@ -97,7 +100,10 @@ def run(cfg: ViewConfig, zconf: zenoh.Config) -> int:
     """Serve until a signal (or ``duration_s``); returns the exit code."""
     keys = SessionKeys(cfg.session)
     feed = LiveFeed(cfg.session, cfg.rate_hz)
-    say = (lambda msg: None) if cfg.quiet else (lambda msg: print(msg, flush=True))
+
+    def say(msg: str) -> None:  # its start and summary lines always went to stdout
+        log.info(msg, extra=STDOUT)
+
     context = foxglove.Context()
     publish = _Publisher(feed, context)
     tail = LogTail(cfg.logs, skip=("view",)) if cfg.logs is not None else None
@@ -114,7 +120,7 @@ def run(cfg: ViewConfig, zconf: zenoh.Config) -> int:
     layout_written: dict | None = None
     schemas_seen = -1
     try:
-        with GracefulStop("view") as stop, open_session(zconf) as zs:
+        with GracefulStop("view") as stop, open_session(zconf) as zs, publish_logs(zs, keys.log("view"), "view"):
             subs = {k: zs.declare_subscriber(k, RingChannel(RING)) for k in keys.recorded}
             alive = zs.liveliness().declare_subscriber(keys.alive_all, RingChannel(RING), history=True)
             token = zs.liveliness().declare_token(keys.alive("view"))
@@ -185,5 +191,5 @@ def main(args: argparse.Namespace) -> int:
         quiet=args.quiet,
     )
     if cfg.logs is not None and not cfg.logs.is_dir():
-        print(f"view: warning: {cfg.logs} is not a folder (yet); following it once it is", file=sys.stderr)
+        log.warning(f"{cfg.logs} is not a folder (yet); following it once it is")
     return run(cfg, zconf)

@@ -3,8 +3,9 @@
 A Foxglove WebSocket server (``foxglove-sdk``) on 127.0.0.1:8765 by default, fed from the
 session's batched telemetry, decimated to --rate-hz (50 by default: one row per station batch):
 master and slave state (positions, forces, identified delay, σ and Δ, channel energy), netem's
-truth rows (the true delay, packet fates) and counters, meta, liveliness, and — with --logs — the
-processes' output. It subscribes to what the recorder does, never to a wave key, and holds its
+truth rows (the true delay, packet fates) and counters, meta, liveliness, the processes' log
+records (log/<role>, with their levels), and — with --logs — the lines of log files (for what a
+process prints outside logging). It subscribes to what the recorder does, never to a wave key, and holds its
 telemetry in bounded rings that drop the oldest when it falls behind: it never slows a station.
 
 Open it in Foxglove: Open connection → Foxglove WebSocket → ws://127.0.0.1:8765; then
