@@ -125,6 +125,7 @@ class _Listener(logging.handlers.QueueListener):
     def __init__(self, q: queue.Queue):
         super().__init__(q, respect_handler_level=True)
         self.targets: list[logging.Handler] = []
+        self.failures = 0
 
     def handle(self, record) -> None:
         if isinstance(record, threading.Event):
@@ -132,7 +133,10 @@ class _Listener(logging.handlers.QueueListener):
             return
         for h in list(self.targets):
             if record.levelno >= h.level:
-                h.handle(record)
+                try:
+                    h.handle(record)
+                except Exception:  # a failing target must not end the thread: the others still get their records
+                    self.failures += 1
 
 
 class LogPipe:
@@ -187,7 +191,8 @@ class LogPipe:
         self.flush()
         self._closed = True
         self.logger.removeHandler(self.handler)
-        self.listener.enqueue_sentinel()
+        with contextlib.suppress(queue.Full):  # a thread stuck in a target: leave it (a daemon), never hang here
+            self.queue.put(self.listener._sentinel, timeout=FLUSH_S)
         if self.listener._thread is not None:
             self.listener._thread.join(FLUSH_S)
             self.listener._thread = None

@@ -229,8 +229,11 @@ class StationLoop:
             station.port.set_clock_offset(est.offset_ns)
         alive = self.peer.alive()
         if alive != self.alive:
-            self.alive = alive
-            (log.info if alive else log.warning)("peer %s %s at tick %d", self.role.peer, "present" if alive else "lost", k)
+            was, self.alive = self.alive, alive
+            # a warning only when a present peer goes: before its first sign of life it is only "not yet"
+            (log.warning if was and not alive else log.info)(
+                "peer %s %s at tick %d", self.role.peer, "present" if alive else "lost", k
+            )
         pkt = station.step(k, packets, rx_ns=rx, send_ns=self.clock.now_ns(), peer_alive=alive)
         data = self.encode(pkt)
         self.wave_put(data)

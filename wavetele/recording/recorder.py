@@ -244,6 +244,7 @@ class Recorder:
         kind = self._kinds.get(topic)
         if kind is None:
             kind = self._kinds[topic] = kind_of(topic)
+            log.debug("new channel %s (%s)", topic, kind)  # once per key: -v shows what the file will hold as it comes
         publish_ns, seq = stamp(kind, data, recv_ns)
         self.sink.write(topic, recv_ns, data, publish_ns, seq)
         if kind == "meta":
