@@ -28,7 +28,6 @@ from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
 from wavetele.common.scenario import Scenario, scenario_from_args, scenario_path
 from wavetele.kit.cpu import CpuMeter, steady_window
-from wavetele.kit.log_args import verbosity
 from wavetele.kit.logs import STDOUT, publish_logs
 from wavetele.kit.progress import Progress
 from wavetele.kit.shutdown import GracefulStop
@@ -471,7 +470,7 @@ def main(args: argparse.Namespace) -> int:
         args.session or f"run-{secrets.token_hex(4)}",
         netem=not args.no_netem,
         status=not args.quiet,
-        verbose=max(0, verbosity(args)),
+        verbose=args.verbose,  # its own -q is about its status line, not the children's records
         rt_priority=args.rt_priority,
         view_port=args.view,
     )
