@@ -16,7 +16,8 @@ from wavetele.bench.synth import digest
 from wavetele.recording.reader import Recording
 from wavetele.recording.replay import ReplayConfig, load_schedule, parse_remap, remap_key
 
-NOT_REPLAYED = ["alive/*", "meta/record", "meta/replay"]  # the recorder's own, the replay's own
+# the recorder's own, the replay's own (their meta and log records)
+NOT_REPLAYED = ["alive/*", "meta/record", "meta/replay", "log/record", "log/replay"]
 
 
 def test_schedule_log_order_window_and_remap():
@@ -112,7 +113,7 @@ def test_replay_into_a_fresh_recorder_gives_the_same_counts_and_bytes(procs, tmp
             (s := query_status(zs, session, 0.5))
             and s["written"]
             - s["per_key"].get(f"wavetele/{session}/meta/record", 0)
-            - sum(n for k, n in s["per_key"].items() if "/alive/" in k)
+            - sum(n for k, n in s["per_key"].items() if "/alive/" in k or k.endswith(("/log/record", "/log/replay")))
             >= total
         ),
         20,

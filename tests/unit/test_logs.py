@@ -13,7 +13,7 @@ import pytest
 from wavetele.analysis.foxglove import LOG_LEVELS, log_from_payload, log_level
 from wavetele.cli import build_parser
 from wavetele.kit.log_args import verbosity
-from wavetele.kit.logs import LogPipe, SessionLogHandler, log_payload
+from wavetele.kit.logs import PLAIN, STDOUT, LogPipe, SessionLogHandler, log_payload
 from wavetele.recording.layout import kind_of
 from wavetele.view.feed import LiveFeed
 
@@ -88,12 +88,13 @@ def test_quiet_and_verbose_choose_what_stderr_shows(pipe_factory, capsys, flags,
     assert "tester: a info line" in err or "info" not in shown
 
 
-def test_a_stdout_line_goes_to_stdout_as_it_is(pipe_factory, capsys):
+def test_a_stdout_line_goes_to_stdout_as_it_is_and_a_plain_one_has_no_level_word(pipe_factory, capsys):
     pipe = pipe_factory()
-    log.info("record: a summary", extra={"stdout": True})
+    log.info("record: a summary", extra=STDOUT)
+    log.error("slave died mid-run: killed by SIGKILL", extra=PLAIN)
     assert pipe.flush(5)
     out = capsys.readouterr()
-    assert out.out == "record: a summary\n" and out.err == ""
+    assert out.out == "record: a summary\n" and out.err == "tester: slave died mid-run: killed by SIGKILL\n"
 
 
 def test_every_command_has_verbose_and_quiet():

@@ -6,7 +6,7 @@ put; when the queue is full the record is dropped and counted, never waited for.
 thread (``QueueListener``) takes records out and hands them to the targets:
 
 * the console: ``<role>: message`` on stderr as the processes printed before (``warning:`` or
-  ``error:`` after the role for those levels), at the level ``-v/-q`` chose
+  ``error:`` after the role for those levels, unless logged with ``extra=PLAIN``), at the level ``-v/-q`` chose
   (``wavetele.kit.log_args``); a record logged with ``extra={"stdout": True}`` (a command's
   start or summary line that always went to stdout) is written there as it is;
 * the session, while a process has one (:func:`publish_logs`): each record as a small msgpack
@@ -31,6 +31,7 @@ from collections.abc import Callable, Iterator
 from wavetele.kit.log_args import console_level
 
 __all__ = [
+    "PLAIN",
     "QUEUE_RECORDS",
     "STDOUT",
     "BoundedQueueHandler",
@@ -44,6 +45,7 @@ __all__ = [
 
 ROOT = "wavetele"  # every module's logger is below it (``wavetele.netem.proxy``, ``wavetele.kit.station_process``…)
 QUEUE_RECORDS = 1000  # records waiting for the thread: seconds of any real source, so only a flood is dropped
+PLAIN = {"tag": False}  # ``log.error(line, extra=PLAIN)``: no ``error:`` word after the role (a line users grep as it was)
 STDOUT = {"stdout": True}  # ``log.info(line, extra=STDOUT)``: a command's own output line, to stdout as it is
 FLUSH_S = 1.0  # how long closing waits for the thread to hand on what is queued
 
@@ -75,7 +77,8 @@ class _Console(logging.Handler):
             if getattr(record, "stdout", False):
                 stream, line = sys.stdout, msg
             else:
-                tag = "error: " if record.levelno >= logging.ERROR else "warning: " if record.levelno >= logging.WARNING else ""
+                lv = record.levelno if getattr(record, "tag", True) else logging.INFO
+                tag = "error: " if lv >= logging.ERROR else "warning: " if lv >= logging.WARNING else ""
                 stream, line = sys.stderr, f"{self.role}: {tag}{msg}"
             stream.write(line + "\n")
             stream.flush()

@@ -2,7 +2,7 @@
 
 What it subscribes to (``SessionKeys.recorded``): the stations' and netem's batches
 (``state/<role>``, ``netem/truth``: every telemetry row, every wave packet as sent, every
-packet's fate, once each), ``meta/<role>`` and netem's state; not the real-time wave keys, whose
+packet's fate, once each), ``meta/<role>``, netem's state and the processes' log records (``log/<role>``); not the real-time wave keys, whose
 packets are already in the batches (``--all-keys`` records those too, e.g. for a foreign stack);
 ``--include`` / ``--exclude`` choose other keys (``wavetele.recording.key_filter``).
 

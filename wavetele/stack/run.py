@@ -28,7 +28,7 @@ from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
 from wavetele.common.scenario import Scenario, scenario_from_args, scenario_path
 from wavetele.kit.cpu import CpuMeter, steady_window
-from wavetele.kit.logs import STDOUT, publish_logs
+from wavetele.kit.logs import PLAIN, STDOUT, publish_logs
 from wavetele.kit.progress import Progress
 from wavetele.kit.shutdown import GracefulStop
 from wavetele.kit.tomlout import dumps
@@ -287,7 +287,7 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
             if k.exit_code not in (0, None) and not any(f.startswith(k.role) for f in failed):
                 failed.append(f"{k.role} failed: {k.why()}")
     for f in failed:
-        log.error(f)
+        log.error(f, extra=PLAIN)  # ``run: slave died mid-run: …``, as it always read
     metrics: dict = {}
     if cfg.record and (cfg.out / "run.mcap").exists():
         try:
@@ -297,7 +297,7 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
                 f"analysis of {cfg.out / 'run.mcap'} failed ({type(exc).__name__}: {exc}); "
                 f"the recording is intact, retry with: wavetele analyze {cfg.out / 'run.mcap'}"
             )
-            log.error(failed[-1])
+            log.error(failed[-1], extra=PLAIN)
     if metrics:
         metrics["cpu"] = cpu
         code = _judge(cfg, metrics, failed)
@@ -376,8 +376,9 @@ def _judge(cfg: RunConfig, metrics: dict, failed: list[str]) -> int:
     if not rec["complete"]:
         short = ", ".join(f"{k} {v['recorded']} of {v['produced']}" for k, v in rec["streams"].items() if v["missing"])
         log.warning(
-            f"the recording is incomplete: {short or 'no producer counted anything'}; "
-            f"metrics.json says which (recording.streams); exit code {EXIT_INCOMPLETE}"
+            f"WARNING: the recording is incomplete: {short or 'no producer counted anything'}; "
+            f"metrics.json says which (recording.streams); exit code {EXIT_INCOMPLETE}",
+            extra=PLAIN,
         )
         return EXIT_INCOMPLETE
     return 0
