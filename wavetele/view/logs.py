@@ -1,8 +1,9 @@
 """The processes' output as log lines: what ``wavetele run`` writes to ``logs/<role>.log``, followed as it grows.
 
-The processes print (they do not log through Zenoh), and ``wavetele run`` sends each child's
-stdout and stderr to a file of its own; the view reads the new lines of each file a few times a
-second. A line becomes a ``foxglove.Log`` record named after its file, at the time it was read.
+The processes' ``logging`` records reach the view on ``log/<role>`` (``wavetele.kit.logs``); this is
+for what is printed outside logging (a foreign process, a crash's traceback): ``wavetele view
+--logs DIR`` reads the new lines of each ``DIR/*.log`` a few times a second (``wavetele run``
+sends each child's stdout and stderr to a file of its own, but no longer passes ``--logs``). A line becomes a ``foxglove.Log`` record named after its file, at the time it was read.
 """
 
 from __future__ import annotations
