@@ -59,6 +59,13 @@ def test_every_process_s_records_are_in_the_recording(run_dir):
     texts = {(m.value["name"], m.value["level"], m.value["msg"]) for m in logs}
     assert any(n == "master" and lv == logging.INFO and t.startswith("session ") for n, lv, t in texts), texts
     assert any(n == "netem" and t.startswith("session ") for n, lv, t in texts), texts
+    # the stations' closing line is logged before their session closes, and the recorder stops after them
+    assert any(n == "slave" and lv == logging.INFO and " ticks, late " in t for n, lv, t in texts), texts
+    for role in ("master", "slave"):
+        counted = json.loads((run_dir / f"{role}.summary.json").read_text())["log"]
+        mine = [m for m in logs if m.value["name"] == role]
+        # every record it published is in the file, and the closing line, logged after the count
+        assert counted["dropped"] == 0 and counted["published"] + 1 == len(mine), (counted, len(mine))
     assert any(n == "record" and lv == logging.DEBUG and t.startswith("new channel") for n, lv, t in texts), texts  # -v
 
 

@@ -273,7 +273,7 @@ def run_station(cfg: StationProcessConfig, zconf: zenoh.Config) -> int:
     switch = sys.getswitchinterval()
     sys.setswitchinterval(SWITCH_INTERVAL_S)  # the outbox thread hands the GIL back within this when the loop wakes
     cpu0 = own_cpu_seconds()
-    with GracefulStop(name) as stop, open_session(zconf) as zs, publish_logs(zs, keys.log(name), name):
+    with GracefulStop(name) as stop, open_session(zconf) as zs, publish_logs(zs, keys.log(name), name) as logs_out:
         token = zs.liveliness().declare_token(keys.alive(name))
         in_key = keys.sent(role.in_dir) if cfg.direct else keys.recv(role.in_dir)
         sub = zs.declare_subscriber(in_key, FifoChannel(INBOX_SAMPLES))
@@ -340,14 +340,15 @@ def run_station(cfg: StationProcessConfig, zconf: zenoh.Config) -> int:
             "clock_rtt_ns": sync.estimate.rtt_ns if sync.estimate else None,
             "scheduling": f"SCHED_FIFO {cfg.rt_priority}" if not rt else f"normal ({rt})",
             "recorded": recorded,
+            "log": {"published": logs_out.published, "dropped": logs_out.dropped()},  # its records on log/<role>
         }
+        lp = summary["loop"]
+        log.info(  # while the session is open: the closing line goes to the recording too, when the recorder is still there
+            f"{lp['ticks']} ticks, late {lp['late_ticks']} ({lp['late_share']:.2%}), missed {lp['missed_deadlines']}, "
+            f"lateness p50/p99/max {lp['lateness_us_p50']:.0f}/{lp['lateness_us_p99']:.0f}/{lp['lateness_us_max']:.0f} µs, "
+            f"body p50/p99 {lp['body_us_p50']:.0f}/{lp['body_us_p99']:.0f} µs, drops {loop.drops or 'none'}"
+        )
     sys.setswitchinterval(switch)
     if cfg.summary_json:
         cfg.summary_json.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-    lp = summary["loop"]
-    log.info(
-        f"{lp['ticks']} ticks, late {lp['late_ticks']} ({lp['late_share']:.2%}), missed {lp['missed_deadlines']}, "
-        f"lateness p50/p99/max {lp['lateness_us_p50']:.0f}/{lp['lateness_us_p99']:.0f}/{lp['lateness_us_max']:.0f} µs, "
-        f"body p50/p99 {lp['body_us_p50']:.0f}/{lp['body_us_p99']:.0f} µs, drops {loop.drops or 'none'}"
-    )
     return 0
