@@ -3,8 +3,9 @@
 A Foxglove WebSocket server (``foxglove-sdk``) on 127.0.0.1:8765 by default, fed from the
 session's batched telemetry, decimated to --rate-hz (50 by default: one row per station batch):
 master and slave state (positions, forces, identified delay, σ and Δ, channel energy), netem's
-truth rows (the true delay, packet fates) and counters, meta, liveliness, and — with --logs — the
-processes' output. It subscribes to what the recorder does, never to a wave key, and holds its
+truth rows (the true delay, packet fates) and counters, meta, liveliness, the processes' log
+records (log/<role>, with their levels), and — with --logs — the lines of log files (for what a
+process prints outside logging). It subscribes to what the recorder does, never to a wave key, and holds its
 telemetry in bounded rings that drop the oldest when it falls behind: it never slows a station.
 
 Open it in Foxglove: Open connection → Foxglove WebSocket → ws://127.0.0.1:8765; then
@@ -18,6 +19,7 @@ import argparse
 from pathlib import Path
 
 from wavetele.kit.lazy import LazyCommand
+from wavetele.kit.log_args import add_verbosity_args
 from wavetele.kit.zenoh_args import add_zenoh_args
 
 __all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "DEFAULT_RATE_HZ", "register"]
@@ -49,6 +51,6 @@ def register(sub) -> None:
     )
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: at SIGINT/SIGTERM)")
     p.add_argument("--summary-json", type=Path, metavar="FILE", help="write the exit summary (counters) here")
-    p.add_argument("--quiet", action="store_true", help="no start and summary lines")
+    add_verbosity_args(p, quiet_help="no start and summary lines")
     add_zenoh_args(p)
     p.set_defaults(func=LazyCommand("wavetele.view.server:main"))
