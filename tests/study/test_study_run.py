@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
@@ -121,7 +122,9 @@ def test_a_failed_run_is_reported_not_stored_and_retried(write_spec, tmp_path, m
 def test_worker_processes_give_the_same_numbers_as_one_process(write_spec, tmp_path):
     spec = write_spec(SPEC.replace("values = [2.0, 10.0]", "values = [10.0]").replace('"power"]', '"wave-integral"]'))
     inline = run_study(StudyConfig(specs=(str(spec),), out=tmp_path / "inline", workers=1))
+    before = dict(os.environ)
     pooled = run_study(StudyConfig(specs=(str(spec),), out=tmp_path / "pooled", workers=2))
+    assert dict(os.environ) == before  # the local cluster's nannies leave this process's environment alone
     assert inline.outcome is not None and pooled.outcome is not None and pooled.outcome.simulated == 2
     timing = ("wall_s", "cpu_s")
     for key, record in inline.outcome.records.items():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -41,13 +42,22 @@ def test_after_map_large_a_freed_block_does_not_move_the_next_one_into_the_heap(
     In a fresh interpreter: in a long-lived one, free heap space left by earlier work can serve the
     block whatever the threshold (glibc maps only when the heap must grow)."""
 
+    # any MALLOC_* variable (Dask's nanny sets MALLOC_TRIM_THRESHOLD_ in its parent, for one) turns off the dynamic
+    # threshold this test is about
+    glibc_defaults = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_") and k != "GLIBC_TUNABLES"}
+
     def second_block_mapped() -> int:
-        run = subprocess.run([sys.executable, "-c", _SECOND_BLOCK, mode], capture_output=True, text=True, timeout=60, check=True)
+        run = subprocess.run(
+            [sys.executable, "-c", _SECOND_BLOCK, mode],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=True,
+            env=glibc_defaults,
+        )
         return int(run.stdout)
 
     if mode == "map":
         assert second_block_mapped() >= 2 << 20
     else:
-        # the heap serves it unless the address-space layout (randomised per process) leaves brk no room above the
-        # heap, when glibc maps it anyway: seen once in a CI run; three fresh interpreters in a row would be chance
-        assert any(second_block_mapped() == 0 for _ in range(3))
+        assert second_block_mapped() == 0

@@ -13,7 +13,7 @@ import pytest
 from wavetele.analysis.foxglove import LOG_LEVELS, log_from_payload, log_level
 from wavetele.cli import build_parser
 from wavetele.kit.log_args import verbosity
-from wavetele.kit.logs import PLAIN, STDOUT, LogPipe, SessionLogHandler, log_payload
+from wavetele.kit.logs import PLAIN, STDOUT, LogPipe, SessionLogHandler, close_current, log_payload
 from wavetele.recording.layout import kind_of
 from wavetele.view.feed import LiveFeed
 
@@ -22,6 +22,7 @@ log = logging.getLogger("wavetele.test")
 
 @pytest.fixture
 def pipe_factory():
+    close_current()  # an earlier test's run in this process left its pipe on the ``wavetele`` logger
     pipes: list[LogPipe] = []
 
     def make(verbosity: int = 0, **kw) -> LogPipe:

@@ -37,6 +37,7 @@ __all__ = [
     "BoundedQueueHandler",
     "LogPipe",
     "SessionLogHandler",
+    "close_current",
     "configure",
     "current",
     "log_payload",
@@ -208,6 +209,14 @@ _PIPE: LogPipe | None = None
 
 def current() -> LogPipe | None:
     return _PIPE
+
+
+def close_current() -> None:
+    """Close and forget this process's pipe (a test that builds its own wants no other listener on ``wavetele``)."""
+    global _PIPE
+    if _PIPE is not None:
+        _PIPE.close()
+        _PIPE = None
 
 
 def configure(role: str, verbosity: int = 0, *, maxsize: int = QUEUE_RECORDS, console: bool = True) -> LogPipe:

@@ -28,7 +28,7 @@ from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
 from wavetele.common.scenario import Scenario, scenario_from_args, scenario_path
 from wavetele.kit.cpu import CpuMeter, steady_window
-from wavetele.kit.logs import PLAIN, STDOUT, publish_logs
+from wavetele.kit.logs import PLAIN, STDOUT, current, publish_logs
 from wavetele.kit.progress import Progress
 from wavetele.kit.shutdown import GracefulStop
 from wavetele.kit.tomlout import dumps
@@ -303,6 +303,9 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
         code = _judge(cfg, metrics, failed)
     else:
         code = 1 if failed else 0
+    pipe = current()
+    if pipe is not None:  # what went wrong is on the terminal before the caller reads the code (a thread writes it)
+        pipe.flush()
     return (code if code else (130 if stop.signal_name else 0)), metrics
 
 

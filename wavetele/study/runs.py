@@ -66,6 +66,11 @@ LOCAL_CLUSTER_CONFIG = {
     "distributed.admin.tick.interval": "1s",
     "distributed.admin.system-monitor.interval": "2s",
     "distributed.worker.memory.monitor-interval": "1s",
+    # Dask's nanny writes these (MALLOC_TRIM_THRESHOLD_, OMP_NUM_THREADS, …) into this process's own environment
+    # before it spawns a worker, so every process started afterwards inherits them: MALLOC_TRIM_THRESHOLD_ turns
+    # off glibc's dynamic mmap threshold in the recorder and the stations a session starts later (found by
+    # tests/unit/test_allocator.py failing after the study tests). The simulator's workers need none of them.
+    "distributed.nanny.pre-spawn-environ": {},
 }  # an existing cluster with no worker after this long is an error, not a hang
 
 
@@ -183,6 +188,7 @@ def dask_client(scheduler: str | None, workers: int) -> Iterator[tuple[Any, str]
         with Client(scheduler, timeout=WAIT_FOR_WORKERS_S) as client:
             yield client, scheduler
         return
+    environ = dict(os.environ)  # a nanny also sets PYTHONHASHSEED and its parent's pid here before each spawn
     with dask.config.set(LOCAL_CLUSTER_CONFIG):
         cluster = LocalCluster(
             n_workers=workers,
@@ -195,8 +201,12 @@ def dask_client(scheduler: str | None, workers: int) -> Iterator[tuple[Any, str]
             # errors here were heartbeats racing the shutdown
             silence_logs=logging.CRITICAL,
         )
-    with cluster, Client(cluster) as client:
-        yield client, f"a local Dask cluster of {workers} worker processes"
+    try:
+        with cluster, Client(cluster) as client:
+            yield client, f"a local Dask cluster of {workers} worker processes"
+    finally:
+        os.environ.clear()
+        os.environ.update(environ)
 
 
 def run_on_client(client: Any, tasks: list[RunTask], done: Callable[[dict], None]) -> None:
