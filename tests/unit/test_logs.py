@@ -9,6 +9,7 @@ import time
 
 import msgpack
 import pytest
+import zenoh
 
 from wavetele.analysis.foxglove import LOG_LEVELS, log_from_payload, log_level
 from wavetele.cli import build_parser
@@ -141,3 +142,21 @@ def test_a_payload_becomes_foxglove_log_in_the_export_and_the_view():
     (m,) = feed.sample("wavetele/s/log/slave", 5, msgpack.packb(payload))
     assert m.topic == "/wavetele/s/log" and m.value == fox and m.log_ns == payload["t_ns"]
     assert feed.schemas[m.topic]["title"] == "foxglove.Log"
+
+
+def test_a_command_run_in_this_process_leaves_no_closed_pipe_for_a_later_run(capfd):
+    """``run`` called as a library after a command (the fault tests do) must get a live pipe, not the closed one."""
+    from wavetele.cli import main
+    from wavetele.kit.logs import current, publish_logs
+
+    assert main(["scenario", "list"]) == 0
+    assert current() is None
+
+    conf = zenoh.Config()
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints", "[]")
+    with zenoh.open(conf) as session, publish_logs(session, "wavetele/test/log/run", "run"):
+        log.error("slave died mid-run", extra=PLAIN)
+    assert current().flush(5)
+    assert "run: slave died mid-run" in capfd.readouterr().err
+    close_current()

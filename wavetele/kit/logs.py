@@ -190,10 +190,13 @@ class LogPipe:
 
     def close(self) -> None:
         """Flush, stop the thread, say what was dropped, detach from the ``wavetele`` logger."""
+        global _PIPE
         if self._closed:
             return
         self.flush()
         self._closed = True
+        if _PIPE is self:  # a later ``publish_logs`` (a run called in this process after a command) makes a new one
+            _PIPE = None
         self.logger.removeHandler(self.handler)
         with contextlib.suppress(queue.Full):  # a thread stuck in a target: leave it (a daemon), never hang here
             self.queue.put(self.listener._sentinel, timeout=FLUSH_S)
