@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from wavetele.bench.floor import ProcessTree, floor, process_name, summary_rows, window_cores
+from wavetele.bench.floor import SHAPE_STREAMS, ProcessTree, floor, process_name, summary_rows, window_cores
 
 BUSY_CPU_S = 0.5
 # a parent that starts a busy and a sleeping child and reports, from wait4, what each really used
@@ -115,3 +115,23 @@ def test_floor_moves_the_packets_and_costs_something():
     assert 100 <= res["payload_bytes"] <= 160  # the real encoder's wave packet
     row = summary_rows({"floor": res})[0]
     assert row["ratio"] == 1.0 and row["body"].startswith("m ") and " s " in row["body"]  # the empty body's transport calls
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(90)
+def test_the_shape_floor_records_every_batch_holds_every_packet_and_runs_the_probe():
+    res = floor(3.0, shape=True)
+    assert all(res["cores"][role] > 0 for role in ("master", "slave", "relay", "record", "probe"))
+    pk, sh = res["packets"], res["shape"]
+    # the relay drains what it holds at its stop: every packet sent is released (the stations may stop listening first)
+    assert pk["relay"] == {"m2s": pk["master"]["sent"], "s2m": pk["slave"]["sent"]}
+    assert pk["slave"]["received"] >= 0.8 * pk["master"]["sent"]  # not ahead of the sends: each was held 50 ms
+    out = sh["outboxes"]
+    assert out["master"]["records"] == pk["master"]["sent"] and out["slave"]["records"] == pk["slave"]["sent"]
+    assert out["relay"]["records"] == pk["relay"]["m2s"] + pk["relay"]["s2m"]  # a truth row a packet
+    assert all(o["refused"] == 0 and o["waiting"] == 0 for o in out.values())
+    recorded = {r: sh["recorded"].get(k) for r, k in SHAPE_STREAMS.items()}
+    assert recorded == {r: out[r]["batches"] for r in SHAPE_STREAMS}  # every batch in the recorder's file
+    assert sh["probe_loop"]["ticks"] == 3000
+    rows = summary_rows({"floor": res, "floor, the shape": res})
+    assert rows[1]["ratio"] == pytest.approx(1.0) and rows[1]["missing"].endswith(" packets, 0 batches")

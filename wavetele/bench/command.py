@@ -331,7 +331,7 @@ def _stack(args: argparse.Namespace) -> list[dict]:
     older tree's, if given)."""
     from wavetele.bench.floor import floor, stack, summary_rows
 
-    runs = {"floor": floor(args.seconds)}
+    runs = {"floor": floor(args.seconds), "floor, the shape": floor(args.seconds, shape=True)}
     for prefix, tree in [("stack", None), *([("old tree", args.old_tree)] if args.old_tree else [])]:
         # the live view's row: the same run with `--view` (no client connected), so its CPU shows beside the rest
         for hogs, what, view in ((0, "idle", False), (0, "idle, --view", True), (2, "2 hogs", False)):
@@ -487,7 +487,8 @@ _LAYOUT = {
         ],
     ),
     "stack": (
-        "The live stack (paper-fig9) against the transport floor (3 bare processes, the same packets): cores from /proc",
+        "The live stack (paper-fig9) against the transport floor (3 bare processes, the same packets) and the floor of "
+        "the stack's shape (the same, with the probe, the recorder and timed releases): cores from /proc",
         [
             ("case", "case", "s"),
             ("total", "cores", ".2f"),

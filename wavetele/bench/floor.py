@@ -10,6 +10,17 @@ clock sync, liveliness or recorder. What those three use is the least the stack'
 cost on this machine on this day (NOTES, "The machine under load": ≈ 0.7 cores). Each side
 counts the packets it received, so a floor that lost its traffic cannot pass as cheap.
 
+``floor(shape=True)`` adds what issue 13 itself asks of any stack beyond the wave packets, still with
+empty bodies: the bare probe loop (``wavetele.kit.probe``, the stations' pacing, half a period
+after them), a real recorder (``wavetele record``) taking every station's batches (its rows and its
+packets as sent, ``BatchOutbox`` kicked every 20 ticks, as the stations do) and the relay's truth
+batches, each station's status at the stack's rate, and a relay that holds each packet for a fixed
+delay and releases it at its due time on netem's own ``ReleaseScheduler`` (arrivals taken every
+2 ms, as netem takes them at long leads), one truth row per packet. One delay for both directions,
+so both are due in the same millisecond and one wake-up releases them: the fewest wake-ups any
+delay emulator can make. What is left between it and the stack is the stations' and netem's own
+Python: the control, the identification, the link model.
+
 ``stack()`` runs ``wavetele run`` of this checkout, or of another one (an older commit, side by
 side), and reads the CPU of its whole process tree from ``/proc`` every half second, so a tree
 whose ``metrics.json`` has no ``cpu`` is measured the same way as this one; optionally beside N
@@ -55,6 +66,10 @@ EDGE_EARLY_S = 0.1  # the poll for the window's end is this early, so it falls i
 STACK_SLACK_S = 120.0  # ``wavetele run`` gets its duration plus this (start-up, analysis, plots) before it is killed
 HOG = "while True: pass"
 ROLES = ("master", "slave", "relay")
+SHAPE_ROLES = (*ROLES, "record", "probe")  # the shape's floor: the same three, a recorder and the probe
+SHAPE_STREAMS = {"master": "state/master", "slave": "state/slave", "relay": "netem/truth"}  # each one's batches, by key
+SHAPE_DELAY_S = 0.05  # how long the shape's relay holds every packet, both ways
+SHAPE_POLL_NS = 2_000_000  # it takes arrivals this often: netem's interval at leads of 4 ms and more (``POLL_US``)
 STATION_ORDER = ("master", "slave", "relay", "netem", "record", "view", "probe", "run")
 
 
@@ -276,58 +291,55 @@ def free_port() -> int:
 # the floor
 
 
-def floor(seconds: float, *, rate_hz: float = 1000.0, rt_priority: int = 10) -> dict:
+def floor(seconds: float, *, rate_hz: float = 1000.0, rt_priority: int = 10, shape: bool = False) -> dict:
     """Master ⇄ relay ⇄ slave, bare: cores of each over the steady window, their total, and the packets each side received.
 
     Scheduled as ``wavetele run`` schedules the stack (``rt_priority``, its default): the loops at
     SCHED_FIFO ``rt_priority``, every Zenoh thread (and the relay's) one below, where permitted. A
     loop starved at normal scheduling wakes late and sends its ticks in bursts, which Zenoh
-    batches: cheaper, and not what the stack's loops do.
+    batches: cheaper, and not what the stack's loops do. ``shape``: the issue's own parts as well
+    (module docstring), with the recorder's and the probe's cores and what the recorder took in.
     """
+    from wavetele.bench.soak import recorded_counts
     from wavetele.kit.cpu import CpuMeter
     from wavetele.kit.zenoh_session import EPHEMERAL, zenoh_argv
+    from wavetele.stack.run import PROBE_PHASE, RECORDER_BELOW
 
     if seconds <= 2 * STEADY_MARGIN_S:
         raise ValueError(f"seconds must exceed {2 * STEADY_MARGIN_S:g} (the CPU window skips {STEADY_MARGIN_S:g} s at each end)")
     session = f"floor-{secrets.token_hex(4)}"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
+    roles = SHAPE_ROLES if shape else ROLES
     procs: dict[str, subprocess.Popen] = {}
     with tempfile.TemporaryDirectory(prefix="wavetele-floor-") as tmp:
         d = Path(tmp)
         go = d / "go"
+        client = zenoh_argv(session=session, listen=[EPHEMERAL], connect=[endpoint])
         try:
-            for role in ROLES[::-1]:  # the relay first: the stations connect to it
-                if role == "relay":
-                    zflags = zenoh_argv(session=session, listen=[endpoint])
-                else:
-                    zflags = zenoh_argv(session=session, listen=[EPHEMERAL], connect=[endpoint])
-                argv = [
-                    sys.executable,
-                    "-m",
-                    "wavetele.bench.floor",
-                    role,
-                    "--seconds",
-                    f"{seconds}",
-                    "--rate-hz",
-                    f"{rate_hz}",
-                    "--ready",
-                    str(d / f"{role}.ready"),
-                    "--go",
-                    str(go),
-                    "--result",
-                    str(d / f"{role}.json"),
-                    "--rt-priority",
-                    str(rt_priority),
-                    *zflags,
-                ]
+            for role in ("relay", "record", "slave", "master"):  # the relay first: the others connect to it
+                if role == "record" and not shape:
+                    continue
+                if role == "record":  # the stack's recorder, as ``wavetele run`` starts it; ready once its token is out
+                    argv = [sys.executable, "-m", "wavetele.cli", "record", "--out", str(d / "floor.mcap"), "--overwrite"]
+                    argv += ["--rt-priority", str(max(0, rt_priority - RECORDER_BELOW)), "--quiet"]
+                    procs[role] = _spawn([*argv, *client], d / "record.log")
+                    continue
+                zflags = zenoh_argv(session=session, listen=[endpoint]) if role == "relay" else client
+                argv = [sys.executable, "-m", "wavetele.bench.floor", role, "--seconds", f"{seconds}", "--rate-hz", f"{rate_hz}"]
+                argv += ["--ready", str(d / f"{role}.ready"), "--go", str(go), "--result", str(d / f"{role}.json")]
+                argv += ["--rt-priority", str(rt_priority), *(["--shape"] if shape else []), *zflags]
                 procs[role] = _spawn(argv, d / f"{role}.log")
                 if role == "relay":
                     _wait_ready(procs, d, ["relay"])
             _wait_ready(procs, d, ["master", "slave"])
             start_ns = time.time_ns() + round(GO_AFTER_S * 1e9)
             _write_atomic(go, str(start_ns))
+            if shape:  # as ``wavetele run`` starts it: half a period after the stations' deadlines
+                probe = [sys.executable, "-m", "wavetele.kit.probe", "--rate-hz", f"{rate_hz}", "--duration", f"{seconds}"]
+                probe += ["--start-at-ns", str(start_ns + round(PROBE_PHASE / rate_hz * 1e9)), "--rt-priority", str(rt_priority)]
+                procs["probe"] = _spawn([*probe, "--summary-json", str(d / "probe.json")], d / "probe.log")
             _say(
-                f"floor: master ⇄ relay ⇄ slave at {rate_hz:g} Hz for {seconds:g} s"
+                f"floor{' (the shape)' if shape else ''}: master ⇄ relay ⇄ slave at {rate_hz:g} Hz for {seconds:g} s"
                 + (f", loops SCHED_FIFO {rt_priority}" if rt_priority > 0 else "")
             )
             meter = CpuMeter({role: p.pid for role, p in procs.items()})
@@ -335,28 +347,31 @@ def floor(seconds: float, *, rate_hz: float = 1000.0, rt_priority: int = 10) -> 
             meter.start()
             _sleep_until_ns(start_ns + round((seconds - STEADY_MARGIN_S) * 1e9))
             cpu = meter.stop()
-            for role in ("master", "slave"):
+            for role in ("master", "slave", "probe")[: 3 if shape else 2]:
                 code = procs[role].wait(timeout=seconds + 30)
                 if code != 0:
                     raise RuntimeError(f"floor {role} exited with {code}:\n    {_tail(d / f'{role}.log')}")
             _stop([procs["relay"]])
-            results = {}
-            for role in ROLES:
+            if shape:
+                _stop([procs["record"]], timeout_s=15.0)  # it writes its index and summary at SIGINT
+            results: dict[str, dict] = {}
+            for role in (r for r in roles if r != "record"):
                 path = d / f"{role}.json"
                 if not path.exists():
                     raise RuntimeError(
                         f"floor {role} wrote no result (exit {procs[role].returncode}):\n    {_tail(d / f'{role}.log')}"
                     )
                 results[role] = json.loads(path.read_text(encoding="utf-8"))
+            recorded = recorded_counts(d / "floor.mcap")[0] if shape else {}
         finally:
             _stop(procs.values())
-    missing = [r for r in ROLES if r not in cpu]
+    missing = [r for r in roles if r not in cpu]
     if missing:
         raise RuntimeError(f"floor: no CPU reading for {', '.join(missing)} (gone before the window ended)")
-    cores = {r: cpu[r] for r in ROLES}
+    cores = {r: cpu[r] for r in roles}
     cores["total"] = sum(cores.values())
     m, s, r = results["master"], results["slave"], results["relay"]
-    return {
+    out = {
         "seconds": seconds,
         "rate_hz": rate_hz,
         "window_s": seconds - 2 * STEADY_MARGIN_S,
@@ -374,6 +389,14 @@ def floor(seconds: float, *, rate_hz: float = 1000.0, rt_priority: int = 10) -> 
             for role in ("master", "slave")
         },
     }
+    if shape:
+        out["shape"] = {
+            "delay_s": SHAPE_DELAY_S,
+            "recorded": recorded,  # messages in the recorder's file, by key: each outbox's batches
+            "outboxes": {role: results[role]["outbox"] for role in SHAPE_STREAMS},
+            "probe_loop": {k: results["probe"]["loop"][k] for k in ("ticks", "lateness_us_p99", "late_share")},
+        }
+    return out
 
 
 def _wait_ready(procs: Mapping[str, subprocess.Popen], d: Path, roles: Sequence[str]) -> None:
@@ -403,15 +426,31 @@ def _scheduling(priority: int, refused: str) -> str:
     return f"SCHED_FIFO {priority}" if priority > 0 and not refused else f"normal ({refused})"
 
 
+def _recording(zs, keys, role: str, names: tuple[str, ...], *, with_sent: bool):
+    """The shape's outbox for ``role``: the stack's (reliable batches on its record key, held until a recorder is seen)."""
+    from wavetele.kit.outbox import BatchOutbox
+    from wavetele.kit.record_barrier import RecorderWatch
+    from wavetele.kit.zenoh_session import declare_record_publisher
+
+    key = keys.truth if role == "relay" else keys.state(role)
+    put = declare_record_publisher(zs, key).put
+    return BatchOutbox(put, names, with_sent=with_sent, name=f"{role}-outbox", ready=RecorderWatch(zs, keys), kicked=with_sent)
+
+
 def _run_station(args: argparse.Namespace) -> int:
+    import msgpack
     from zenoh.handlers import FifoChannel
 
     from wavetele.common.keys import SessionKeys
     from wavetele.common.packets import M2S, S2M, WavePacket, encode
+    from wavetele.common.station import MASTER_FIELDS
+    from wavetele.common.telemetry import telemetry_names
+    from wavetele.kit.outbox import PERIOD_S
     from wavetele.kit.pacing import Pacer, SystemClock
     from wavetele.kit.realtime import make_io_realtime, make_realtime
     from wavetele.kit.shutdown import GracefulStop
-    from wavetele.kit.zenoh_session import declare_wave_publisher, open_session, zenoh_config
+    from wavetele.kit.station_process import STATUS_EVERY_S
+    from wavetele.kit.zenoh_session import declare_data_publisher, declare_wave_publisher, open_session, zenoh_config
 
     conf = zenoh_config(args)  # the stack's flags: peer, no multicast scouting, TX_QUEUE
     make_io_realtime(args.rt_priority)  # as the stations: Zenoh's threads one below the loop
@@ -423,23 +462,40 @@ def _run_station(args: argparse.Namespace) -> int:
         sub = zs.declare_subscriber(keys.recv(in_dir), FifoChannel(INBOX_SAMPLES))
         pub = declare_wave_publisher(zs, keys.sent(out_dir))
         inbox, put, now_ns = sub.handler, pub.put, clock.now_ns
+        outbox = None
+        if args.shape:  # a row of the stations' width, the packet as sent, a status at their rate; batches kicked as theirs
+            names = telemetry_names(MASTER_FIELDS)
+            outbox = _recording(zs, keys, args.role, names, with_sent=True).start()
+            row, status_put = tuple(0.0 for _ in names), declare_data_publisher(zs, keys.status(args.role)).put
+            status, status_every = msgpack.packb({"tick": 0, "late_us": 0.0, "x": 0.0}), round(args.rate_hz * STATUS_EVERY_S)
+            flush_every = max(1, round(args.rate_hz * PERIOD_S))
         _write_atomic(args.ready, str(os.getpid()))
         t0 = _wait_go(args.go, stop)
         if t0 is None:
             return 1
 
-        def body(k: int, now: int) -> None:
+        def body(k: int, now: int) -> bytes:
             n = 0
             while inbox.try_recv() is not None:
                 n += 1
             counts["received"] += n
             x = k * 1e-3
-            put(encode(WavePacket(session, direction, incarnation, k, k, now_ns(), x, 0.5 * x, x, 0.25 * x, 0.125 * x)))
+            data = encode(WavePacket(session, direction, incarnation, k, k, now_ns(), x, 0.5 * x, x, 0.25 * x, 0.125 * x))
+            put(data)
             counts["sent"] += 1
+            return data
+
+        def shape_body(k: int, now: int) -> None:
+            outbox.sent(body(k, now))
+            outbox.row(row)
+            if k % status_every == 0:
+                status_put(status)
+            if k % flush_every == flush_every - 1:
+                outbox.kick()
 
         pacer = Pacer(round(1e9 / args.rate_hz), clock)
         rt = make_realtime(args.rt_priority)
-        pacer.run(t0, body, n_ticks=round(args.seconds * args.rate_hz), should_stop=stop.is_set)
+        pacer.run(t0, shape_body if args.shape else body, n_ticks=round(args.seconds * args.rate_hz), should_stop=stop.is_set)
         end = time.monotonic() + GRACE_S
         while time.monotonic() < end:
             while inbox.try_recv() is not None:
@@ -448,6 +504,8 @@ def _run_station(args: argparse.Namespace) -> int:
         size = len(encode(WavePacket(session, direction, incarnation, 1, 1, now_ns(), 0.1, 0.2, 0.3, 0.4, 0.5)))
         sub.undeclare()
         pub.undeclare()
+        if outbox is not None:
+            outbox.close()
     result = {
         "role": args.role,
         "pid": os.getpid(),
@@ -455,6 +513,7 @@ def _run_station(args: argparse.Namespace) -> int:
         "payload_bytes": size,
         "loop": pacer.stats.summary(),
         "scheduling": _scheduling(args.rt_priority, rt),
+        "outbox": outbox.stats() if outbox is not None else None,
     }
     Path(args.result).write_text(json.dumps(result), encoding="utf-8")
     return 0
@@ -486,27 +545,105 @@ def _run_relay(args: argparse.Namespace) -> int:
     with GracefulStop("relay") as stop, open_session(conf) as zs:
         subs, pubs, threads = [], [], []
         for direction in ("m2s", "s2m"):
-            sub = zs.declare_subscriber(keys.sent(direction), FifoChannel(INBOX_SAMPLES))
-            pub = declare_wave_publisher(zs, keys.recv(direction))
-            subs.append(sub)
-            pubs.append(pub)
-            threads.append(
-                threading.Thread(target=forward, args=(direction, sub.handler, pub.put), name=f"relay-{direction}", daemon=True)
-            )
-        for t in threads:
-            t.start()
+            subs.append(zs.declare_subscriber(keys.sent(direction), FifoChannel(INBOX_SAMPLES)))
+            pubs.append(declare_wave_publisher(zs, keys.recv(direction)))
+        if args.shape:
+            lanes = [(d, sub.handler, pub.put) for d, sub, pub in zip(("m2s", "s2m"), subs, pubs, strict=True)]
+            delayed = _DelayedRelay(zs, keys, lanes, counts, args.rt_priority)
+            delayed.start()
+        else:
+            for direction, sub, pub in zip(("m2s", "s2m"), subs, pubs, strict=True):
+                threads.append(
+                    threading.Thread(
+                        target=forward, args=(direction, sub.handler, pub.put), name=f"relay-{direction}", daemon=True
+                    )
+                )
+            for t in threads:
+                t.start()
         _write_atomic(args.ready, str(os.getpid()))
         stop.event.wait(READY_TIMEOUT_S * 2 + args.seconds + 30)  # the parent stops it with SIGINT; this is a backstop
         for sub in subs:
             sub.undeclare()
         for t in threads:
             t.join(2.0)
+        outbox = delayed.stop() if args.shape else None
         for pub in pubs:
             pub.undeclare()
     prio = max(1, args.rt_priority - 1) if args.rt_priority > 0 else 0
-    result = {"role": "relay", "pid": os.getpid(), "forwarded": counts, "scheduling": _scheduling(prio, rt)}
+    result = {"role": "relay", "pid": os.getpid(), "forwarded": counts, "scheduling": _scheduling(prio, rt), "outbox": outbox}
     Path(args.result).write_text(json.dumps(result), encoding="utf-8")
     return 0
+
+
+class _DelayedRelay:
+    """The shape's relay: each packet held ``SHAPE_DELAY_S`` and released at its due time by netem's own
+    ``ReleaseScheduler``, whose thread also takes the arrivals (every ``SHAPE_POLL_NS``); a truth row a packet."""
+
+    def __init__(self, zs, keys, lanes, counts: dict[str, int], rt_priority: int):
+        import zenoh
+
+        from wavetele.netem.core import TRUTH_FIELDS
+        from wavetele.netem.scheduler import ReleaseScheduler, WallClock
+
+        self.now = WallClock().now_ns
+        self.lanes, self.counts, self.delay_ns = lanes, counts, round(SHAPE_DELAY_S * 1e9)
+        self._closed = zenoh.ZError  # what a queue raises once its subscriber is gone
+        self.outbox = _recording(zs, keys, "relay", TRUTH_FIELDS, with_sent=False)
+        # at the stations' priority, as netem's release thread
+        self.scheduler = ReleaseScheduler(
+            self._release, self.now, poll=self._poll, poll_ns=SHAPE_POLL_NS, rt_priority=rt_priority
+        )
+
+    def start(self) -> None:
+        self.outbox.start()
+        self.scheduler.start()
+
+    def stop(self) -> dict:
+        self.scheduler.stop(drain=True)
+        self.outbox.close()
+        return self.outbox.stats()
+
+    def _release(self, batch: list) -> None:
+        now, row = self.now, self.outbox.row
+        for direction, put, payload, arrival, due in batch:
+            put(payload)
+            release = now()
+            row(
+                (
+                    direction,
+                    direction,
+                    self.counts[direction],
+                    1,
+                    0,
+                    len(payload),
+                    arrival,
+                    SHAPE_DELAY_S,
+                    due,
+                    release,
+                    release - due,
+                    "delivered",
+                )
+            )
+            self.counts[direction] += 1
+
+    def _poll(self, deadline_ns: int) -> bool:
+        now, push, delay = self.now, self.scheduler.push, self.delay_ns
+        while True:
+            took = False
+            for direction, queue, put in self.lanes:
+                if now() >= deadline_ns:
+                    return True
+                try:
+                    sample = queue.try_recv()
+                except self._closed:
+                    continue
+                if sample is None:
+                    continue
+                took = True
+                arrival = now()
+                push(arrival + delay, (direction, put, sample.payload.to_bytes(), arrival, arrival + delay))
+            if not took:
+                return False
 
 
 # --------------------------------------------------------------------------------------------
@@ -694,17 +831,22 @@ def _fmt_cores(cores: Mapping[str, float] | None) -> str:
 
 
 def _row(name: str, res: dict, floor_total: float | None) -> dict:
-    if "packets" in res:  # the floor
+    if "packets" in res:  # a floor: the bare one, or the shape's
         total = res["cores"]["total"]
         pk = res["packets"]
         lost = (pk["slave"]["sent"] - pk["master"]["received"]) + (pk["master"]["sent"] - pk["slave"]["received"])
         ticks = f"{pk['master']['sent']} {pk['slave']['sent']}"
+        missing = f"{lost} packets"
+        if "shape" in res:  # and the batches each outbox published that are not in the recorder's file
+            sh = res["shape"]
+            gone = sum(sh["outboxes"][r]["batches"] - sh["recorded"].get(k, 0) for r, k in SHAPE_STREAMS.items())
+            missing += f", {gone} batches"
         return {
             "case": name,
             "total": total,
-            "ratio": 1.0,
+            "ratio": total / floor_total if floor_total else 1.0,
             "procs": _fmt_cores(res["cores"]),
-            "missing": f"{lost} packets",
+            "missing": missing,
             "p99": "—",
             "late": "—",
             "body": _bodies(res.get("loops") or {}),
@@ -802,6 +944,8 @@ def _table_main(args: argparse.Namespace) -> int:
     rows: dict[str, dict] = {}
     rows["floor"] = floor(args.seconds)
     _say(f"floor: {rows['floor']['cores']['total']:.2f} cores")
+    rows["floor, the shape"] = floor(args.seconds, shape=True)
+    _say(f"floor, the shape: {rows['floor, the shape']['cores']['total']:.2f} cores")
     cases = [("stack", None)] + ([("old", args.old_tree)] if args.old_tree else [])
     for prefix, tree in cases:
         for hogs, what, view in ((0, "idle", False), (0, "idle, live view", True), (args.hogs, "hogged", False)):
@@ -858,6 +1002,7 @@ def main(argv: list[str] | None = None) -> int:
         r.add_argument("--ready", type=Path, required=True, help="written once listening")
         r.add_argument("--go", type=Path, required=True, help="holds tick 0's wall-clock time (ns) once the parent writes it")
         r.add_argument("--result", type=Path, required=True, help="the counts, written at the end")
+        r.add_argument("--shape", action="store_true", help="with the issue's own parts (see the module's docstring)")
         add_zenoh_args(r, listens_on_rendezvous=role == "relay")  # the relay connects to nobody; the stations to it
         r.set_defaults(func=_run_relay if role == "relay" else _run_station, role=role)
     args = p.parse_args(argv)
