@@ -11,7 +11,15 @@ import time
 
 import pytest
 
-from wavetele.bench.floor import SHAPE_STREAMS, ProcessTree, floor, process_name, summary_rows, window_cores
+from wavetele.bench.floor import (
+    SHAPE_STREAMS,
+    ProcessTree,
+    floor,
+    process_name,
+    rounds_summary,
+    summary_rows,
+    window_cores,
+)
 
 BUSY_CPU_S = 0.5
 # a parent that starts a busy and a sleeping child and reports, from wait4, what each really used
@@ -135,3 +143,26 @@ def test_the_shape_floor_records_every_batch_holds_every_packet_and_runs_the_pro
     assert sh["probe_loop"]["ticks"] == 3000
     rows = summary_rows({"floor": res, "floor, the shape": res})
     assert rows[1]["ratio"] == pytest.approx(1.0) and rows[1]["missing"].endswith(" packets, 0 batches")
+
+
+def _floor_result(total: float) -> dict:
+    pk = {"master": {"sent": 10, "received": 10}, "slave": {"sent": 10, "received": 10}, "relay": {"m2s": 10, "s2m": 10}}
+    return {"cores": {"master": total / 2, "slave": total / 2, "total": total}, "packets": pk, "loops": {}}
+
+
+def _stack_result(total: float, missing: int = 0) -> dict:
+    return {"cores": {"netem": total, "total": total}, "exit_code": 0, "missing": {"m2s/sent": missing}, "timing": {}}
+
+
+def test_rounds_summary_takes_each_case_against_its_own_rounds_floor():
+    rounds = [
+        {"floor": _floor_result(0.5), "stack": _stack_result(0.70)},  # 1.40
+        {"floor": _floor_result(0.4), "stack": _stack_result(0.60, missing=3)},  # 1.50
+        {"floor": _floor_result(0.6), "stack": _stack_result(0.60)},  # 1.00
+    ]
+    floor_row, stack_row = rounds_summary(rounds)
+    assert floor_row["total"] == 0.5 and floor_row["ratios"] == "1.00–1.00 (3)"  # the median floor
+    assert stack_row["ratio"] == pytest.approx(1.4) and stack_row["total"] == 0.70  # the median round, whole
+    assert stack_row["ratios"] == "1.00–1.50 (3)"
+    assert stack_row["missing"] == "0 / 3"  # what any round lost shows
+    assert rounds_summary(rounds[:1])[1]["ratios"] == "1.40 (1)"

@@ -327,19 +327,27 @@ def _netem(args: argparse.Namespace) -> list[dict]:
 
 
 def _stack(args: argparse.Namespace) -> list[dict]:
-    """The live stack's CPU against the transport's floor: idle, idle with the live view, beside two CPU hogs (and an
-    older tree's, if given)."""
-    from wavetele.bench.floor import floor, stack, summary_rows
+    """The live stack's CPU against the transport's floor and the floor of its shape: idle, idle with the live view,
+    beside two CPU hogs (and an older tree's, if given), in ``--stack-rounds`` interleaved rounds."""
+    from functools import partial
 
-    runs = {"floor": floor(args.seconds), "floor, the shape": floor(args.seconds, shape=True)}
+    from wavetele.bench.floor import floor, rounds_summary, stack
+
+    cases = {"floor": partial(floor, args.seconds), "floor, the shape": partial(floor, args.seconds, shape=True)}
     for prefix, tree in [("stack", None), *([("old tree", args.old_tree)] if args.old_tree else [])]:
         # the live view's row: the same run with `--view` (no client connected), so its CPU shows beside the rest
         for hogs, what, view in ((0, "idle", False), (0, "idle, --view", True), (2, "2 hogs", False)):
             if view and tree is not None:
                 continue  # an older tree may have no live view
-            print(f"[bench] stack: {prefix}, {what} …", file=sys.stderr, flush=True)
-            runs[f"{prefix}, {what}"] = stack(args.seconds, hogs=hogs, tree=tree, view=view)
-    return summary_rows(runs)
+            cases[f"{prefix}, {what}"] = partial(stack, args.seconds, hogs=hogs, tree=tree, view=view)
+    rounds = []
+    for i in range(args.stack_rounds):
+        done = {}
+        for name, run in cases.items():
+            print(f"[bench] stack: round {i + 1} of {args.stack_rounds}, {name} …", file=sys.stderr, flush=True)
+            done[name] = run()
+        rounds.append(done)
+    return rounds_summary(rounds)
 
 
 def _study(args: argparse.Namespace) -> list[dict]:
@@ -493,6 +501,7 @@ _LAYOUT = {
             ("case", "case", "s"),
             ("total", "cores", ".2f"),
             ("ratio", "× floor", ".2f"),
+            ("ratios", "× floor, rounds", "s"),
             ("procs", "per process", "s"),
             ("missing", "records missing", "s"),
             ("p99", "station p99 vs probe", "s"),

@@ -43,6 +43,14 @@ def register(sub) -> None:
         metavar="DIR",
         help="stack: also run an older checkout (DIR with its own .venv) the same way, side by side",
     )
+    p.add_argument(
+        "--stack-rounds",
+        type=int,
+        default=3,
+        metavar="N",
+        help="stack: rounds of every case one after another; each case's ratio to the same round's floor, the median "
+        "of the rounds' (default 3: the host's noise moves a single pair by ±25 %%)",
+    )
     p.add_argument("--study-runs", type=int, default=8, metavar="N", help="study: runs per block (default 8)")
     p.add_argument("--study-run-s", type=float, default=8.0, metavar="S", help="study: simulated length of each run (default 8)")
     p.add_argument(

@@ -54,7 +54,7 @@ from pathlib import Path
 
 from wavetele.kit.cpu import STEADY_MARGIN_S, proc_stat, steady_window, ticks_to_s
 
-__all__ = ["ProcessTree", "floor", "main", "process_name", "stack", "window_cores"]
+__all__ = ["ProcessTree", "floor", "main", "process_name", "rounds_summary", "stack", "window_cores"]
 
 
 POLL_S = 0.5  # how often stack() reads /proc
@@ -923,6 +923,26 @@ def summary_rows(runs: Mapping[str, dict]) -> list[dict]:
     """One row per run (the floor first): total cores, the ratio to the floor, per process, records missing, p99 vs probe."""
     floor_total = runs["floor"]["cores"]["total"] if "floor" in runs else None
     return [_row(name, res, floor_total) for name, res in runs.items()]
+
+
+def rounds_summary(rounds: Sequence[Mapping[str, dict]]) -> list[dict]:
+    """One row per case over rounds run one after another: each case's ratio to its own round's floor, the median
+    of those (``ratio``) and their range (``ratios``); the other columns from the round whose ratio is that median
+    (the lower one of an even count), so a row's per-process figures are one real run's."""
+    per_round = [summary_rows(r) for r in rounds]
+    out = []
+    for i, row in enumerate(per_round[0]):
+        rows = [r[i] for r in per_round]
+        ranked = sorted((r for r in rows if r["ratio"] is not None), key=lambda r: (r["ratio"], r["total"]))
+        if not ranked:
+            out.append({**row, "ratios": "—"})
+            continue
+        chosen = ranked[(len(ranked) - 1) // 2]  # the floor's own row (ratio 1 in every round): its median total
+        lo, hi = ranked[0]["ratio"], ranked[-1]["ratio"]
+        spread = f"{lo:.2f}–{hi:.2f}" if len(ranked) > 1 else f"{lo:.2f}"
+        missing = sorted({r["missing"] for r in rows})
+        out.append({**chosen, "ratios": f"{spread} ({len(ranked)})", "missing": " / ".join(missing)})
+    return out
 
 
 def table(rows: Mapping[str, dict]) -> str:
