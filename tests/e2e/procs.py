@@ -79,25 +79,17 @@ def procs(tmp_path: Path) -> Iterator[Procs]:
 
 
 @contextlib.contextmanager
-def probe_beside(seconds: float, out: Path, *, rt_priority: int = 10) -> Iterator[dict]:
+def probe_beside(seconds: float, out: Path, *, rt_priority: int = 10, start_in_s: float = 0.1) -> Iterator[dict]:
     """A bare probe loop (``wavetele.kit.probe``) running while the block runs; its loop summary fills the dict after.
 
-    Timing is judged against it: on this kind of host a bare 1 kHz loop alone is milliseconds late at p99 on a bad day."""
-    summary: dict = {}
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "wavetele.kit.probe",
-            "--duration",
-            f"{seconds}",
-            "--rt-priority",
-            str(rt_priority),
-            "--summary-json",
-            str(out),
-        ],
-        start_new_session=True,
-    )
+    Timing is judged against it: on this kind of host a bare 1 kHz loop alone is milliseconds late at p99 on a bad day.
+    Its tick 0 is ``start_in_s`` from now, at the wall-clock time the dict holds as ``start_at_ns`` from the start: a
+    block that waits for it and lasts ``seconds`` shares the probe's window, so a stall of the host puts as many late
+    samples in each."""
+    start_at_ns = time.time_ns() + round(start_in_s * 1e9)
+    summary: dict = {"start_at_ns": start_at_ns}
+    argv = [sys.executable, "-m", "wavetele.kit.probe", "--duration", f"{seconds}", "--start-at-ns", str(start_at_ns)]
+    proc = subprocess.Popen([*argv, "--rt-priority", str(rt_priority), "--summary-json", str(out)], start_new_session=True)
     try:
         yield summary
     finally:

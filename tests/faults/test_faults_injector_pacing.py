@@ -35,21 +35,25 @@ def test_the_attacker_is_held_back_by_slow_confirmations_and_leaves_nothing_in_f
     arrivals_lock = threading.Lock()
     at_reply: list[int] = []  # packets the receiver had taken when it answered each confirmation
 
-    def on_packet(_sample: zenoh.Sample) -> None:
+    def count_arrivals() -> int:
+        """The packets taken so far. They wait in a FIFO that Zenoh's network thread fills in wire order, the
+        confirmations in another: once a query is out of its FIFO, every packet sent before it is in this one. (A
+        Python callback would count them on a thread of its own, behind the query: 99 of 100 in CI, 2026-12-23.)"""
         nonlocal arrived
         with arrivals_lock:
-            arrived += 1
+            while sub.handler.try_recv() is not None:
+                arrived += 1
+            return arrived
 
     endpoint = f"tcp/127.0.0.1:{port}"
     with zenoh.open(peer_config(None, listen=endpoint)) as rx, zenoh.open(peer_config(endpoint)) as attacker:
-        sub = rx.declare_subscriber(KEY, on_packet)
+        sub = rx.declare_subscriber(KEY, FifoChannel(100_000))
         confirmations = rx.declare_queryable(CONFIRM_KEY, FifoChannel(64))
 
         def answer_slowly() -> None:
             for query in confirmations.handler:
                 with query:
-                    with arrivals_lock:
-                        at_reply.append(arrived)
+                    at_reply.append(count_arrivals())
                     time.sleep(REPLY_DELAY_S)
                     query.reply(query.key_expr, msgpack.packb(0))
 
@@ -66,6 +70,7 @@ def test_the_attacker_is_held_back_by_slow_confirmations_and_leaves_nothing_in_f
             seq += 1
             time.sleep(0.01)
         time.sleep(0.2)  # the last genuine packets reach the receiver before the count starts
+        count_arrivals()
         with arrivals_lock:
             arrived = 0
         t0 = time.monotonic()
@@ -73,8 +78,7 @@ def test_the_attacker_is_held_back_by_slow_confirmations_and_leaves_nothing_in_f
             attacker, KEY, cap, seconds=ATTACK_S, rate_hz=RATE_HZ, reasons=("not-msgpack", "session"), confirm_key=CONFIRM_KEY
         )
         took_s = time.monotonic() - t0
-        with arrivals_lock:
-            at_return = arrived
+        at_return = count_arrivals()
         cap.close()
         genuine.undeclare()
         sub.undeclare()

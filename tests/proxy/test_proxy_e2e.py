@@ -66,7 +66,10 @@ def quiesce(proxy: Proxy) -> dict:
 def test_delays_loss_and_delivery_through_real_zenoh(start_proxy, tmp_path):
     proxy = start_proxy(NET)
     n = 600
-    with probe_beside(n / 1000 + 0.5, tmp_path / "probe.json") as probe:
+    # the probe's window is the releases' (the sends and the longest delay): a stall of the host makes as many late
+    # releases a direction as late probe ticks, so their p99s compare like with like
+    with probe_beside(n / 1000 + 0.1, tmp_path / "probe.json", start_in_s=1.0) as probe:
+        time.sleep(max(0.0, (probe["start_at_ns"] - time.time_ns()) / 1e9))
         sent = send(proxy, n)
     state = quiesce(proxy)
     fwd, bwd = proxy.got.truth_of("forward"), proxy.got.truth_of("backward")
