@@ -4,7 +4,8 @@ Prints a table per section and writes everything to JSON. Medians of repeated bl
 timings vary with the machine's load, so compare ratios within one run, not across runs.
 
 Sections: ``id`` (delay-identification cost per tick: recursive O(L) update vs a full
-re-correlation vs FFT; and each estimator at paper-fig9's settings, 1 joint beside 7), ``sim`` (simulator speed as a multiple of real time, at 1 and 7 DOF; and a wave packet's bytes and codec cost at 1 and 7 DOF), ``loops``
+re-correlation vs FFT; and each estimator at paper-fig9's settings, 1 joint beside 7), ``sim`` (simulator speed as a multiple of real time, at 1 and 7 DOF; and a wave packet's bytes and codec cost at 1 and 7 DOF), ``stack``
+(the live stack's CPU against the transport's floor and the floor of the stack's shape, in rounds), ``loops``
 (master and slave loop lateness at 1 kHz with netem and the recorder running, and the same
 without the recorder), ``latency`` (one-way latency through the stack vs raw Zenoh),
 ``netem`` (release lateness and model cost), ``writer`` (the recorder's MCAP writer vs
@@ -15,6 +16,7 @@ it used before, a local Dask cluster, a TCP Dask cluster on 127.0.0.1; 1 and 2 w
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from wavetele.kit.lazy import LazyCommand
@@ -22,6 +24,13 @@ from wavetele.kit.lazy import LazyCommand
 __all__ = ["SECTIONS", "register"]
 
 SECTIONS = ("id", "sim", "stack", "loops", "latency", "netem", "writer", "recorder", "replay", "study")
+
+
+def _at_least_one(text: str) -> int:
+    n = int(text)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {n}")
+    return n
 
 
 def register(sub) -> None:
@@ -45,7 +54,7 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--stack-rounds",
-        type=int,
+        type=_at_least_one,
         default=3,
         metavar="N",
         help="stack: rounds of every case one after another; each case's ratio to the same round's floor, the median "
