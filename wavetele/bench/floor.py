@@ -69,7 +69,6 @@ ROLES = ("master", "slave", "relay")
 SHAPE_ROLES = (*ROLES, "record", "probe")  # the shape's floor: the same three, a recorder and the probe
 SHAPE_STREAMS = {"master": "state/master", "slave": "state/slave", "relay": "netem/truth"}  # each one's batches, by key
 SHAPE_DELAY_S = 0.05  # how long the shape's relay holds every packet, both ways
-SHAPE_POLL_NS = 2_000_000  # it takes arrivals this often: netem's interval at leads of 4 ms and more (``POLL_US``)
 STATION_ORDER = ("master", "slave", "relay", "netem", "record", "view", "probe", "run")
 
 
@@ -303,7 +302,7 @@ def floor(seconds: float, *, rate_hz: float = 1000.0, rt_priority: int = 10, sha
     from wavetele.bench.soak import recorded_counts
     from wavetele.kit.cpu import CpuMeter
     from wavetele.kit.zenoh_session import EPHEMERAL, zenoh_argv
-    from wavetele.stack.run import PROBE_PHASE, RECORDER_BELOW
+    from wavetele.stack.run import probe_argv, recorder_argv
 
     if seconds <= 2 * STEADY_MARGIN_S:
         raise ValueError(f"seconds must exceed {2 * STEADY_MARGIN_S:g} (the CPU window skips {STEADY_MARGIN_S:g} s at each end)")
@@ -319,10 +318,8 @@ def floor(seconds: float, *, rate_hz: float = 1000.0, rt_priority: int = 10, sha
             for role in ("relay", "record", "slave", "master"):  # the relay first: the others connect to it
                 if role == "record" and not shape:
                     continue
-                if role == "record":  # the stack's recorder, as ``wavetele run`` starts it; ready once its token is out
-                    argv = [sys.executable, "-m", "wavetele.cli", "record", "--out", str(d / "floor.mcap"), "--overwrite"]
-                    argv += ["--rt-priority", str(max(0, rt_priority - RECORDER_BELOW)), "--quiet"]
-                    procs[role] = _spawn([*argv, *client], d / "record.log")
+                if role == "record":  # the stack's recorder, as ``wavetele run`` starts it
+                    procs[role] = _spawn([*recorder_argv(d / "floor.mcap", rt_priority, client), "-q"], d / "record.log")
                     continue
                 zflags = zenoh_argv(session=session, listen=[endpoint]) if role == "relay" else client
                 argv = [sys.executable, "-m", "wavetele.bench.floor", role, "--seconds", f"{seconds}", "--rate-hz", f"{rate_hz}"]
@@ -335,9 +332,8 @@ def floor(seconds: float, *, rate_hz: float = 1000.0, rt_priority: int = 10, sha
             start_ns = time.time_ns() + round(GO_AFTER_S * 1e9)
             _write_atomic(go, str(start_ns))
             if shape:  # as ``wavetele run`` starts it: half a period after the stations' deadlines
-                probe = [sys.executable, "-m", "wavetele.kit.probe", "--rate-hz", f"{rate_hz}", "--duration", f"{seconds}"]
-                probe += ["--start-at-ns", str(start_ns + round(PROBE_PHASE / rate_hz * 1e9)), "--rt-priority", str(rt_priority)]
-                procs["probe"] = _spawn([*probe, "--summary-json", str(d / "probe.json")], d / "probe.log")
+                probe = probe_argv(rate_hz, seconds, start_ns, rt_priority, d / "probe.json")
+                procs["probe"] = _spawn(probe, d / "probe.log")
             _say(
                 f"floor{' (the shape)' if shape else ''}: master ⇄ relay ⇄ slave at {rate_hz:g} Hz for {seconds:g} s"
                 + (f", loops SCHED_FIFO {rt_priority}" if rt_priority > 0 else "")
@@ -347,7 +343,7 @@ def floor(seconds: float, *, rate_hz: float = 1000.0, rt_priority: int = 10, sha
             meter.start()
             _sleep_until_ns(start_ns + round((seconds - STEADY_MARGIN_S) * 1e9))
             cpu = meter.stop()
-            for role in ("master", "slave", "probe")[: 3 if shape else 2]:
+            for role in ("master", "slave", *(("probe",) if shape else ())):
                 code = procs[role].wait(timeout=seconds + 30)
                 if code != 0:
                     raise RuntimeError(f"floor {role} exited with {code}:\n    {_tail(d / f'{role}.log')}")
@@ -462,17 +458,6 @@ def _run_station(args: argparse.Namespace) -> int:
         sub = zs.declare_subscriber(keys.recv(in_dir), FifoChannel(INBOX_SAMPLES))
         pub = declare_wave_publisher(zs, keys.sent(out_dir))
         inbox, put, now_ns = sub.handler, pub.put, clock.now_ns
-        outbox = None
-        if args.shape:  # a row of the stations' width, the packet as sent, a status at their rate; batches kicked as theirs
-            names = telemetry_names(MASTER_FIELDS)
-            outbox = _recording(zs, keys, args.role, names, with_sent=True).start()
-            row, status_put = tuple(0.0 for _ in names), declare_data_publisher(zs, keys.status(args.role)).put
-            status, status_every = msgpack.packb({"tick": 0, "late_us": 0.0, "x": 0.0}), round(args.rate_hz * STATUS_EVERY_S)
-            flush_every = max(1, round(args.rate_hz * PERIOD_S))
-        _write_atomic(args.ready, str(os.getpid()))
-        t0 = _wait_go(args.go, stop)
-        if t0 is None:
-            return 1
 
         def body(k: int, now: int) -> bytes:
             n = 0
@@ -485,17 +470,31 @@ def _run_station(args: argparse.Namespace) -> int:
             counts["sent"] += 1
             return data
 
-        def shape_body(k: int, now: int) -> None:
-            outbox.sent(body(k, now))
-            outbox.row(row)
-            if k % status_every == 0:
-                status_put(status)
-            if k % flush_every == flush_every - 1:
-                outbox.kick()
+        tick, outbox = body, None
+        if args.shape:  # a row of the stations' width, the packet as sent, a status at their rate; batches kicked as theirs
+            names = telemetry_names(MASTER_FIELDS)
+            outbox = _recording(zs, keys, args.role, names, with_sent=True).start()
+            row, status_put = tuple(0.0 for _ in names), declare_data_publisher(zs, keys.status(args.role)).put
+            status, status_every = msgpack.packb({"tick": 0, "late_us": 0.0, "x": 0.0}), round(args.rate_hz * STATUS_EVERY_S)
+            flush_every = max(1, round(args.rate_hz * PERIOD_S))
 
+            def shape_tick(k: int, now: int) -> None:
+                outbox.sent(body(k, now))
+                outbox.row(row)
+                if k % status_every == 0:
+                    status_put(status)
+                if k % flush_every == flush_every - 1:
+                    outbox.kick()
+
+            tick = shape_tick
+
+        _write_atomic(args.ready, str(os.getpid()))
+        t0 = _wait_go(args.go, stop)
+        if t0 is None:
+            return 1
         pacer = Pacer(round(1e9 / args.rate_hz), clock)
         rt = make_realtime(args.rt_priority)
-        pacer.run(t0, shape_body if args.shape else body, n_ticks=round(args.seconds * args.rate_hz), should_stop=stop.is_set)
+        pacer.run(t0, tick, n_ticks=round(args.seconds * args.rate_hz), should_stop=stop.is_set)
         end = time.monotonic() + GRACE_S
         while time.monotonic() < end:
             while inbox.try_recv() is not None:
@@ -577,12 +576,13 @@ def _run_relay(args: argparse.Namespace) -> int:
 
 class _DelayedRelay:
     """The shape's relay: each packet held ``SHAPE_DELAY_S`` and released at its due time by netem's own
-    ``ReleaseScheduler``, whose thread also takes the arrivals (every ``SHAPE_POLL_NS``); a truth row a packet."""
+    ``ReleaseScheduler``, whose thread also takes the arrivals (every netem's ``POLL_US``, its interval at leads of 4 ms and more); a truth row a packet."""
 
     def __init__(self, zs, keys, lanes, counts: dict[str, int], rt_priority: int):
         import zenoh
 
         from wavetele.netem.core import TRUTH_FIELDS
+        from wavetele.netem.proxy_args import POLL_US
         from wavetele.netem.scheduler import ReleaseScheduler, WallClock
 
         self.now = WallClock().now_ns
@@ -591,7 +591,7 @@ class _DelayedRelay:
         self.outbox = _recording(zs, keys, "relay", TRUTH_FIELDS, with_sent=False)
         # at the stations' priority, as netem's release thread
         self.scheduler = ReleaseScheduler(
-            self._release, self.now, poll=self._poll, poll_ns=SHAPE_POLL_NS, rt_priority=rt_priority
+            self._release, self.now, poll=self._poll, poll_ns=round(POLL_US * 1e3), rt_priority=rt_priority
         )
 
     def start(self) -> None:

@@ -36,7 +36,7 @@ from wavetele.netem.tc_words import apply_impairment_args, clauses_of
 
 log = logging.getLogger(__name__)  # through wavetele.kit.logs: queued, written by its own thread
 
-__all__ = ["RunConfig", "free_port", "run"]
+__all__ = ["RunConfig", "free_port", "probe_argv", "recorder_argv", "run"]
 
 READY_TIMEOUT_S = 20.0
 # the probe ticks half a period after the stations: on the same deadlines it queued behind them (three SCHED_FIFO loops
@@ -113,6 +113,20 @@ def _cli() -> list[str]:
     return [sys.executable, "-m", "wavetele.cli"]
 
 
+def recorder_argv(out: Path, loop_priority: int, zflags: list[str]) -> list[str]:
+    """``wavetele record`` as a run starts it: to ``out``, ``RECORDER_BELOW`` under the loops' SCHED_FIFO priority."""
+    rt = ["--rt-priority", str(max(0, loop_priority - RECORDER_BELOW))]
+    return [*_cli(), "record", "--out", str(out), "--overwrite", *rt, *zflags]
+
+
+def probe_argv(rate_hz: float, duration_s: float, stations_start_ns: int, rt_priority: int, summary: Path) -> list[str]:
+    """The bare probe loop as a run starts it: at the stations' rate and priority, ``PROBE_PHASE`` of a period after
+    their tick 0."""
+    start = stations_start_ns + round(PROBE_PHASE / rate_hz * 1e9)
+    argv = [sys.executable, "-m", "wavetele.kit.probe", "--rate-hz", f"{rate_hz}", "--duration", f"{duration_s}"]
+    return [*argv, "--start-at-ns", str(start), "--rt-priority", str(rt_priority), "--summary-json", str(summary)]
+
+
 def start_order(cfg: RunConfig, endpoint: str, start_ns: int) -> list[Child]:
     """The children of a run, in the order they start: recorder, netem, probe, slave, master (each with its flags)."""
     zflags = ["--session", cfg.session, "--connect", endpoint, "--listen", "tcp/127.0.0.1:0"]
@@ -123,9 +137,7 @@ def start_order(cfg: RunConfig, endpoint: str, start_ns: int) -> list[Child]:
     direct = [] if cfg.netem else ["--direct"]
     kids = []
     if cfg.record:
-        rt = ["--rt-priority", str(max(0, cfg.rt_priority - RECORDER_BELOW))]
-        record = [*_cli(), "record", "--out", str(cfg.out / "run.mcap"), "--overwrite", *rt, *zflags]
-        kids.append(Child("record", record, logs / "record.log"))
+        kids.append(Child("record", recorder_argv(cfg.out / "run.mcap", cfg.rt_priority, zflags), logs / "record.log"))
     if cfg.view_port is not None:
         view = [
             *_cli(),
@@ -153,20 +165,8 @@ def start_order(cfg: RunConfig, endpoint: str, start_ns: int) -> list[Child]:
         ]
         kids.append(Child("netem", [*netem, *zflags], logs / "netem.log"))
     if cfg.probe:
-        probe = [
-            sys.executable,
-            "-m",
-            "wavetele.kit.probe",
-            "--rate-hz",
-            f"{cfg.scenario.run.rate_hz}",
-            *dur,
-            "--start-at-ns",
-            str(start_ns + round(PROBE_PHASE / cfg.scenario.run.rate_hz * 1e9)),
-            "--rt-priority",
-            str(cfg.rt_priority),
-            "--summary-json",
-            str(cfg.out / "probe.summary.json"),
-        ]
+        rate, summary = cfg.scenario.run.rate_hz, cfg.out / "probe.summary.json"
+        probe = probe_argv(rate, cfg.scenario.run.duration_s, start_ns, cfg.rt_priority, summary)
         kids.append(Child("probe", probe, logs / "probe.log"))
     for role in ("slave", "master"):
         argv = [*_cli(), role, sc_path, *dur, *timing, *direct, "--summary-json", str(cfg.out / f"{role}.summary.json"), *zflags]
