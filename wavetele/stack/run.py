@@ -32,6 +32,7 @@ from wavetele.kit.logs import PLAIN, STDOUT, current, publish_logs
 from wavetele.kit.progress import Progress
 from wavetele.kit.shutdown import GracefulStop
 from wavetele.kit.tomlout import dumps
+from wavetele.kit.zenoh_session import apply_queues
 from wavetele.netem.tc_words import apply_impairment_args, clauses_of
 
 log = logging.getLogger(__name__)  # through wavetele.kit.logs: queued, written by its own thread
@@ -229,7 +230,8 @@ def run(cfg: RunConfig) -> tuple[int, dict]:
     (cfg.out / "scenario.toml").write_text(dumps(cfg.scenario.to_dict()), encoding="utf-8")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     keys = SessionKeys(cfg.session)
-    conf = zenoh.Config()
+    # the queues every wavetele process uses: what this router forwards to a stalled recorder may wait up to the lease
+    conf = apply_queues(zenoh.Config())
     conf.insert_json5("mode", '"router"')
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
