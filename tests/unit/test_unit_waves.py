@@ -8,6 +8,7 @@ the terms involved.
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -122,7 +123,10 @@ def test_master_port_consistent_with_eq4(case):
     close(v2, v_m, scale)
     # the power delivered into the channel at the master port is ½u_m² − ½v_m² (eq. 5)
     p = dot(xdot_m, f_m)
-    assert abs(p - (0.5 * dot(u_m, u_m) - 0.5 * dot(v_m, v_m))) <= REL * (dot(u_m, u_m) + dot(v_m, v_m) + abs(p))
+    # squares of values near 1e-160 are subnormal, where a double's spacing is absolute (5e-324), not relative: the
+    # smallest normal double bounds that rounding (hypothesis drew ẋ = 1.2e-160 in CI, 2026-12-23)
+    energy = dot(u_m, u_m) + dot(v_m, v_m) + abs(p)
+    assert abs(p - (0.5 * dot(u_m, u_m) - 0.5 * dot(v_m, v_m))) <= REL * energy + sys.float_info.min
 
 
 @FAST
