@@ -35,6 +35,7 @@ from wavetele.netem.tc_words import apply_impairment_args, clauses_of
 from zenoh.handlers import FifoChannel
 
 from wavetele import __version__
+from wavetele.kit import strict_json
 from wavetele.kit.logs import publish_logs
 from wavetele.kit.outbox import BatchOutbox
 from wavetele.kit.realtime import make_io_realtime
@@ -352,7 +353,7 @@ def run(cfg: ProxyConfig, conf: zenoh.Config) -> int:
             state = proxy.state()
             print(format_summary(state, drained=cfg.drain), flush=True)
             if cfg.summary_json:
-                cfg.summary_json.write_text(json.dumps(summary_of(proxy, state, recorded), indent=2) + "\n", encoding="utf-8")
+                cfg.summary_json.write_text(strict_json.dumps(summary_of(proxy, state, recorded)), encoding="utf-8")
             log.info("recorder %s", recorded)
     finally:
         sys.setswitchinterval(switch)

@@ -16,9 +16,10 @@ import numpy as np
 from wavetele.analysis import plots
 from wavetele.analysis.recording_plots import delay_figure, loop_timing_figure
 from wavetele.analysis.reidentify import ESTIMATORS, compare, reidentify
-from wavetele.analysis.runfiles import json_safe, write_outputs
+from wavetele.analysis.runfiles import write_outputs
 from wavetele.common.scenario import Scenario, load_scenario
 from wavetele.kit.progress import Progress
+from wavetele.kit.strict_json import json_safe
 from wavetele.recording.reader import Recording
 from wavetele.recording.series import DIRECTIONS, clock_shift_ns, observed_delays, station_table, truth_table
 

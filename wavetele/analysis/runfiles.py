@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -11,21 +10,9 @@ import numpy as np
 from wavetele.common.metrics import METRIC_KEYS, compute_metrics
 from wavetele.common.metrics_extended import extended_metrics
 from wavetele.common.scenario import Scenario
+from wavetele.kit.strict_json import dumps, json_safe
 
-__all__ = ["headline_json", "json_safe", "load_npz", "run_metrics", "save_series", "write_outputs"]
-
-
-def json_safe(obj):
-    """Metrics as strict JSON: NaN and ±inf become null, numpy scalars plain numbers."""
-    if isinstance(obj, dict):
-        return {k: json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [json_safe(v) for v in obj]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
+__all__ = ["headline_json", "load_npz", "run_metrics", "save_series", "write_outputs"]
 
 
 def headline_json(metrics: dict) -> str:
@@ -66,7 +53,7 @@ def write_outputs(out: Path, sc: Scenario, series: dict, extra: dict | None = No
     out.mkdir(parents=True, exist_ok=True)
     metrics = run_metrics(sc, series)
     metrics.update(extra or {})
-    (out / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2) + "\n", encoding="utf-8")
+    (out / "metrics.json").write_text(dumps(metrics), encoding="utf-8")
     save_series(out / "series.npz", series, {"scenario": sc.to_dict(), "metrics": metrics})
     from wavetele.analysis import plots  # matplotlib only here: a study worker, which needs json_safe, loads it 0.6 s faster
 

@@ -6,7 +6,6 @@ The command's description (its ``--help``) and flags: ``command_args``.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import statistics
 import sys
@@ -16,7 +15,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from wavetele.analysis.runfiles import json_safe
 from wavetele.bench.command_args import SECTIONS
 from wavetele.common.identification import IdentificationConfig, make_estimator
 from wavetele.common.identification.correlation import CorrelationEstimator
@@ -24,6 +22,7 @@ from wavetele.common.identification.gcc_phat import cross_correlation_fft
 from wavetele.common.packets import M2S, MAX_PACKET_BYTES, WavePacket, decode, encode
 from wavetele.common.scenario import load_scenario
 from wavetele.common.station import Station
+from wavetele.kit import strict_json
 from wavetele.master.station import MasterStation
 from wavetele.sim.lockstep import simulate
 from wavetele.slave.station import SlaveStation
@@ -269,9 +268,9 @@ def main(args: argparse.Namespace) -> int:
         out = _RUNNERS[section](args)
         for name, rows in (out if isinstance(out, dict) else {section: out}).items():
             results[name] = rows
-            print(_table(*_LAYOUT[name], rows) if name in _LAYOUT else json.dumps(json_safe(rows), indent=1))
+            print(_table(*_LAYOUT[name], rows) if name in _LAYOUT else strict_json.dumps(rows, indent=1).rstrip())
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(json_safe(results), indent=1) + "\n", encoding="utf-8")
+    args.out.write_text(strict_json.dumps(results, indent=1), encoding="utf-8")
     print(f"\nwrote {args.out}")
     return 0
 

@@ -20,6 +20,7 @@ import zenoh
 from wavetele.bench.recording import query_status
 from wavetele.common.keys import SessionKeys
 from wavetele.common.scenario import scenario_from_dict
+from wavetele.kit import strict_json
 from wavetele.kit.shutdown import GracefulStop
 from wavetele.kit.tomlout import dumps
 from wavetele.stack.run import READY_TIMEOUT_S, Child, Monitor, RunConfig, free_port, kill_all, start_order, stop_all
@@ -310,7 +311,7 @@ def _report(
         "loops": {r: s.get("loop") for r, s in summaries.items()},
         "problems": problems,
     }
-    (out / "soak.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    (out / "soak.json").write_text(strict_json.dumps(result), encoding="utf-8")
     if not cfg.quiet:
         print(format_report(result))
     return (1 if problems else 0), result

@@ -10,10 +10,10 @@ does not queue behind them on two cores (it would measure the stack, not the mac
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
+from wavetele.kit import strict_json
 from wavetele.kit.cpu import own_cpu_seconds
 from wavetele.kit.pacing import Pacer, SystemClock
 from wavetele.kit.realtime import make_realtime
@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = run_probe(
         rate_hz=args.rate_hz, duration_s=args.duration, start_at_ns=args.start_at_ns, rt_priority=args.rt_priority
     )
-    text = json.dumps(summary, indent=2) + "\n"
+    text = strict_json.dumps(summary)
     if args.summary_json:
         args.summary_json.write_text(text, encoding="utf-8")
     else:

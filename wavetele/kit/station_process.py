@@ -21,7 +21,6 @@ arrival time is the tick that takes it, as in the lockstep simulator: the delay 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 import random
@@ -42,6 +41,7 @@ from wavetele.common.packets import layout
 from wavetele.common.scenario import Scenario, scenario_from_args, scenario_path
 from wavetele.common.station import Station, expand_fields
 from wavetele.common.telemetry import telemetry_names
+from wavetele.kit import strict_json
 from wavetele.kit.clocksync import ClockResponder, ClockSync
 from wavetele.kit.cpu import own_cpu_seconds
 from wavetele.kit.logs import publish_logs
@@ -356,5 +356,5 @@ def run_station(cfg: StationProcessConfig, zconf: zenoh.Config) -> int:
         )
     sys.setswitchinterval(switch)
     if cfg.summary_json:
-        cfg.summary_json.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        cfg.summary_json.write_text(strict_json.dumps(summary), encoding="utf-8")
     return 0

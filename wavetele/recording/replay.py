@@ -22,6 +22,7 @@ import zenoh
 
 from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
+from wavetele.kit import strict_json
 from wavetele.kit.logs import publish_logs
 from wavetele.kit.pacing import Clock, Pacer, sleep_until_monotonic
 from wavetele.kit.record_barrier import RECORD_WAIT_S, wait_until_recorded
@@ -287,5 +288,5 @@ def main(args: argparse.Namespace) -> int:
     report = run(cfg, zenoh_config(args))
     print(report.line())
     if args.report:
-        args.report.write_text(json.dumps(report.__dict__, indent=1) + "\n", encoding="utf-8")
+        args.report.write_text(strict_json.dumps(report.__dict__, indent=1), encoding="utf-8")
     return 0

@@ -23,10 +23,11 @@ import msgpack
 import zenoh
 from zenoh.handlers import RingChannel
 
-from wavetele.analysis.runfiles import headline_json, json_safe
+from wavetele.analysis.runfiles import headline_json
 from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
 from wavetele.common.scenario import Scenario, scenario_from_args, scenario_path
+from wavetele.kit import strict_json
 from wavetele.kit.cpu import CpuMeter, steady_window
 from wavetele.kit.logs import PLAIN, STDOUT, current, publish_logs
 from wavetele.kit.progress import Progress
@@ -356,7 +357,8 @@ def timing(summaries: dict[str, dict]) -> dict:
     if netem.get("directions"):
         # two measures: how late each copy left (a burst's last copies wait for the ones before them), and how late
         # the release thread began each release (its timing, as the probe's is), judged against the probe
-        p99 = max(d["lateness_us"]["p99"] for d in netem["directions"].values())
+        p99s = [d["lateness_us"]["p99"] for d in netem["directions"].values() if d["lateness_us"]["p99"] is not None]
+        p99 = max(p99s, default=None)  # None: nothing was released (a run shorter than its delay)
         wake = (netem.get("wake_lateness_us") or {}).get("p99")
         out["netem"] = {
             "release_lateness_us_p99": p99,
@@ -371,7 +373,9 @@ def _lateness(loop: dict) -> dict:
     return {k: loop.get(k) for k in keys}
 
 
-def _ratio(a: float, b: float) -> float | None:
+def _ratio(a: float | None, b: float | None) -> float | None:
+    if a is None or b is None:  # an empty histogram (a loop that never ticked) has no percentiles
+        return None
     return a / b if b else (None if a else 1.0)
 
 
@@ -382,7 +386,7 @@ def _judge(cfg: RunConfig, metrics: dict, failed: list[str]) -> int:
     metrics["recording"] = rec
     metrics["recording_complete"] = rec["complete"]
     metrics["timing"] = timing(summaries)
-    (cfg.out / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2) + "\n", encoding="utf-8")
+    (cfg.out / "metrics.json").write_text(strict_json.dumps(metrics), encoding="utf-8")
     if failed:
         return 1
     if not rec["complete"]:
@@ -398,11 +402,15 @@ def _judge(cfg: RunConfig, metrics: dict, failed: list[str]) -> int:
 
 def _netem_timing(netem: dict | None) -> str:
     if not netem or netem.get("wake_lateness_us_p99") is None:
-        return ""
+        return "; netem released nothing" if netem else ""
     return (
         f"; netem release p99 {netem['wake_lateness_us_p99']:.0f} µs (×{netem['p99_vs_probe'] or 0:.2f} probe), "
         f"per copy {netem['release_lateness_us_p99'] / 1e3:.1f} ms (bursts)"
     )
+
+
+def _us(v: float | None) -> str:
+    return "–" if v is None else f"{v:.0f}"
 
 
 def cpu_line(cpu: dict[str, float]) -> str:
@@ -453,7 +461,7 @@ def _analyse(cfg: RunConfig, failed: list[str]) -> dict:
         p = cfg.out / f"{role}.summary.json"
         if p.exists():
             metrics[role] = json.loads(p.read_text(encoding="utf-8"))
-    (cfg.out / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2) + "\n", encoding="utf-8")
+    (cfg.out / "metrics.json").write_text(strict_json.dumps(metrics), encoding="utf-8")
     return metrics
 
 
@@ -497,11 +505,11 @@ def main(args: argparse.Namespace) -> int:
             print(
                 "timing: "
                 + ", ".join(
-                    f"{r} p99 {v['lateness_us_p99']:.0f} µs (×{v.get('p99_vs_probe') or 0:.2f} probe)"
+                    f"{r} p99 {_us(v['lateness_us_p99'])} µs (×{v.get('p99_vs_probe') or 0:.2f} probe)"
                     for r, v in t.items()
                     if r in ("master", "slave")
                 )
-                + f", probe p99 {t['probe']['lateness_us_p99']:.0f} µs"
+                + f", probe p99 {_us(t['probe']['lateness_us_p99'])} µs"
                 + _netem_timing(t.get("netem"))
             )
         print(

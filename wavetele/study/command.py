@@ -6,16 +6,15 @@ The command's description (its ``--help``) and flags: ``command_args``.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from wavetele import __version__
-from wavetele.analysis.runfiles import json_safe
 from wavetele.common.config import ConfigError, parse_assignment
 from wavetele.common.scenario import MODES
+from wavetele.kit import strict_json
 from wavetele.study.plan import Plan, known_estimators, plan, unknown_names
 from wavetele.study.progress import RunProgress
 from wavetele.study.report import headline, section
@@ -128,7 +127,7 @@ def _write_report(cfg: StudyConfig, results: list[StudyResult], outcome: Outcome
         for res in results
         for r, m in res.done
     ]
-    (out / "results.json").write_text(json.dumps(json_safe(rows), indent=1) + "\n", encoding="utf-8")
+    (out / "results.json").write_text(strict_json.dumps(rows, indent=1), encoding="utf-8")
     return report
 
 

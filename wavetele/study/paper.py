@@ -6,7 +6,6 @@ The command's description (its ``--help``) and flags: ``paper_args``.
 from __future__ import annotations
 
 import argparse
-import json
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -15,10 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from wavetele.analysis import plots
-from wavetele.analysis.runfiles import json_safe, run_metrics, write_outputs
+from wavetele.analysis.runfiles import run_metrics, write_outputs
 from wavetele.common.network.link import LinkModel
 from wavetele.common.scenario import apply_overrides, load_scenario
+from wavetele.kit import strict_json
 from wavetele.kit.progress import Progress
+from wavetele.kit.strict_json import json_safe
 from wavetele.sim.lockstep import simulate
 from wavetele.study.paper_fluctuation import fluctuation_jobs, fluctuation_section
 from wavetele.study.paper_forms import FigureRun, form_jobs, forms_section
@@ -345,7 +346,7 @@ def run_paper(out: Path, *, workers: int, progress: Progress | None = None) -> d
     summary["fig5"] = {k: v for k, v in fig5.items() if not isinstance(v, np.ndarray)}
     summary["modes"] = {label: results[_mode_dir(out, label)][0] for label, _ in COMPARISON}
     summary["runs"] = [{"scenario": name, "overrides": list(ov), "metrics": table[(name, ov)]} for name, ov in extra]
-    (out / "paper.json").write_text(json.dumps(json_safe(summary), indent=1) + "\n", encoding="utf-8")
+    (out / "paper.json").write_text(strict_json.dumps(summary, indent=1), encoding="utf-8")
     return summary
 
 

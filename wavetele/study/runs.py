@@ -33,8 +33,9 @@ from typing import Any
 
 import numpy as np
 
-from wavetele.analysis.runfiles import json_safe, load_npz, save_series
+from wavetele.analysis.runfiles import load_npz, save_series
 from wavetele.common.config import ConfigError
+from wavetele.kit.strict_json import json_safe
 from wavetele.study.codehash import code_hash
 from wavetele.study.plan import Run
 from wavetele.study.progress import RunProgress

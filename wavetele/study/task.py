@@ -28,10 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from wavetele.analysis.runfiles import json_safe
 from wavetele.common.metrics import compute_metrics
 from wavetele.common.metrics_extended import extended_metrics
 from wavetele.common.scenario import Scenario, scenario_from_dict
+from wavetele.kit.strict_json import json_safe
 from wavetele.sim.lockstep import simulate
 from wavetele.study.codehash import code_hash
 from wavetele.study.formatting import TRACE_EVERY, TRACE_FIELDS

@@ -29,6 +29,7 @@ from zenoh.handlers import RingChannel
 from wavetele.analysis.foxglove_layout import layout
 from wavetele.common.config import ConfigError
 from wavetele.common.keys import SessionKeys
+from wavetele.kit import strict_json
 from wavetele.kit.cpu import own_cpu_seconds
 from wavetele.kit.logs import STDOUT, publish_logs
 from wavetele.kit.shutdown import GracefulStop
@@ -162,7 +163,7 @@ def run(cfg: ViewConfig, zconf: zenoh.Config) -> int:
     wall = time.monotonic() - started
     summary = {**feed.summary(), "port": port, "wall_s": wall, "cpu_s": own_cpu_seconds(), "channels": len(publish.channels)}
     if cfg.summary_json is not None:
-        _write_atomic(cfg.summary_json, json.dumps(summary, indent=1) + "\n")
+        _write_atomic(cfg.summary_json, strict_json.dumps(summary, indent=1))
     sent = sum(feed.sent.values())
     missed = sum(feed.batches_missed.values())
     say(
