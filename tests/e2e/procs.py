@@ -30,6 +30,28 @@ def wait_for(cond: Callable[[], bool], timeout: float, what: str, interval: floa
         time.sleep(interval)
 
 
+def run_command(argv: list[str], *, timeout: float, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """``subprocess.run(argv, capture_output=True, text=True)`` for a command that starts processes of its own.
+
+    ``wavetele run``'s children live in process groups of their own, so the SIGKILL ``subprocess.run`` sends on a
+    timeout (or when the test's own timeout interrupts it) would leave them running: at 1 kHz and real-time
+    priority, beside the tests that come next. Here the command is stopped as a user stops it instead: SIGTERM (a
+    graceful stop), a second SIGTERM (its children killed at once), then SIGKILL."""
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=cwd, start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except BaseException:
+        for sig, grace_s in ((signal.SIGTERM, 20.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+            if proc.poll() is not None:
+                break
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, sig)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.communicate(timeout=grace_s)
+        raise
+    return subprocess.CompletedProcess(argv, proc.returncode, out, err)
+
+
 class Procs:
     """Starts processes in their own process groups; ``close`` stops them all (SIGINT, then SIGKILL)."""
 

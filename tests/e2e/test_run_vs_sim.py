@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import json
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
-from e2e.procs import WAVETELE
+from e2e.procs import WAVETELE, run_command
 from e2e.recorded import send_ns_by_seq
 from unit.drift_replay import replayed_forces
 from wavetele.common.metrics import compute_metrics
@@ -33,7 +32,7 @@ def _run_and_sim(tmp_path, argv: list[str], timeout: float) -> tuple[dict, dict,
     """A real ``wavetele run`` of ``argv`` and the simulator on the scenario it wrote, with the delays its packets took:
     (run's metrics, sim's, scenario, folder)."""
     out = tmp_path / "run"
-    r = subprocess.run([*WAVETELE, "run", *argv, "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=timeout)
+    r = run_command([*WAVETELE, "run", *argv, "--out", str(out), "--quiet"], timeout=timeout)
     assert r.returncode == 0, r.stdout + r.stderr
     real = json.loads((out / "metrics.json").read_text())
     sc = load_scenario(out / "scenario.toml")

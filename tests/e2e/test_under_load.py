@@ -16,7 +16,7 @@ import time
 from collections.abc import Iterator
 
 import pytest
-from e2e.procs import WAVETELE
+from e2e.procs import WAVETELE, run_command
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(150)]
 
@@ -67,12 +67,7 @@ def test_the_main_job_beside_stress_ng_keeps_every_record_and_the_probes_pace(tm
     out = tmp_path / "run"
     with stress_ng(2, RUN_S + 40) as load:
         time.sleep(0.5)  # the workers busy before the stack starts
-        r = subprocess.run(
-            [*WAVETELE, "run", "paper-fig9", "--duration", f"{RUN_S:g}", "--out", str(out), "--quiet"],
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
+        r = run_command([*WAVETELE, "run", "paper-fig9", "--duration", f"{RUN_S:g}", "--out", str(out), "--quiet"], timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     m = json.loads((out / "metrics.json").read_text())
 

@@ -17,6 +17,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from e2e.procs import run_command
 from faults.runs import BASE_SCENARIO, ROOT, WAVETELE, replace_tables
 from mcap.reader import make_reader
 from wavetele.common.config import reference_rows
@@ -105,7 +106,7 @@ BAD_HISTOGRAM = "# value,weight\n0.001,1\n0.002,x\n"
 
 
 def _sh(*argv: str, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([*WAVETELE, *argv], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    return run_command([*WAVETELE, *argv], timeout=timeout, cwd=ROOT)
 
 
 def _scenario_with(tmp_path: Path, extra: str) -> Path:

@@ -19,11 +19,10 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
 import time
 
 import pytest
-from e2e.procs import wait_for
+from e2e.procs import run_command, wait_for
 from faults.runs import (
     ROOT,
     WAVETELE,
@@ -146,12 +145,8 @@ def test_disk_full_at_start_fails_at_once_naming_the_cause(tmp_path):
     out = tmp_path / "run"
     out.mkdir()
     (out / "run.mcap").symlink_to("/dev/full")
-    r = subprocess.run(
-        [*WAVETELE, "run", str(sc_path), "--out", str(out), "--quiet", "--session", "faults-full"],
-        capture_output=True,
-        text=True,
-        timeout=100,
-        cwd=ROOT,
+    r = run_command(
+        [*WAVETELE, "run", str(sc_path), "--out", str(out), "--quiet", "--session", "faults-full"], timeout=100, cwd=ROOT
     )
     assert r.returncode != 0
     assert "record exited before it was ready" in r.stderr and "No space left on device" in r.stderr, r.stderr[-2000:]
@@ -166,8 +161,6 @@ def test_an_output_folder_that_cannot_be_made_is_a_clear_error(tmp_path, make):
     (tmp_path / "a-file").write_text("not a folder")
     sc_path = write_scenario(tmp_path / "r.toml", 5.0)
     out = make(tmp_path)
-    r = subprocess.run(
-        [*WAVETELE, "run", str(sc_path), "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=50, cwd=ROOT
-    )
+    r = run_command([*WAVETELE, "run", str(sc_path), "--out", str(out), "--quiet"], timeout=50, cwd=ROOT)
     assert r.returncode == 2, f"exit {r.returncode}:\n{r.stderr[-1500:]}"
     assert "Traceback" not in r.stderr and str(out) in r.stderr, r.stderr[-1500:]

@@ -8,11 +8,11 @@ and the word named.
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from e2e.procs import run_command
 from wavetele.common.config import ConfigError
 from wavetele.common.network import NetworkConfig
 from wavetele.netem.proxy import proxy_config
@@ -180,7 +180,9 @@ def test_the_commands_exit_2_naming_the_word_and_write_nothing(tmp_path, command
         "netem": ["netem", "--delay", "50", "--session", "bad", "--connect", "tcp/127.0.0.1:1"],
         "run": ["run", "paper-fig4", "--delay", "50", "-o", str(out), "--quiet", "--session", "bad-tc"],
     }[command]
-    r = subprocess.run([sys.executable, "-m", "wavetele.cli", *argv], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    r = run_command(
+        [sys.executable, "-m", "wavetele.cli", *argv], timeout=60, cwd=ROOT
+    )  # "run" starts processes when it goes wrong
     assert r.returncode == 2, r.stderr[-2000:]
     assert "--delay 50" in r.stderr and "a time needs its unit" in r.stderr
     assert "Traceback" not in r.stderr
