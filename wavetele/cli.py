@@ -63,7 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from wavetele.common.config import ConfigError  # after parsing: --help never needs it
     from wavetele.kit.logs import configure
+    from wavetele.kit.shutdown import stop_with_parent
 
+    stop_with_parent()
     logs = configure(args.command, verbosity(args))  # stderr as before, through `logging` (wavetele.kit.logs)
     try:
         return int(args.func(args) or 0)

@@ -17,7 +17,7 @@ from wavetele.kit import strict_json
 from wavetele.kit.cpu import own_cpu_seconds
 from wavetele.kit.pacing import Pacer, SystemClock
 from wavetele.kit.realtime import make_realtime
-from wavetele.kit.shutdown import GracefulStop
+from wavetele.kit.shutdown import GracefulStop, stop_with_parent
 
 __all__ = ["main", "run_probe"]
 
@@ -50,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rt-priority", type=int, default=0, metavar="N", help="SCHED_FIFO priority (0: normal scheduling)")
     p.add_argument("--summary-json", type=Path, metavar="FILE", help="write the summary here (default: stdout)")
     args = p.parse_args(argv)
+    stop_with_parent()  # started by ``wavetele run``: it stops when the run dies
     if args.rate_hz <= 0 or args.duration <= 0:
         p.error("--rate-hz and --duration must be positive")
     summary = run_probe(

@@ -31,7 +31,7 @@ from wavetele.kit import strict_json
 from wavetele.kit.cpu import CpuMeter, steady_window
 from wavetele.kit.logs import PLAIN, STDOUT, current, publish_logs
 from wavetele.kit.progress import Progress
-from wavetele.kit.shutdown import GracefulStop
+from wavetele.kit.shutdown import PARENT_PID_ENV, GracefulStop
 from wavetele.kit.tomlout import dumps
 from wavetele.kit.zenoh_session import apply_queues
 from wavetele.netem.tc_words import apply_impairment_args, clauses_of
@@ -82,7 +82,8 @@ class Child:
     def start(self) -> None:
         self.log.parent.mkdir(parents=True, exist_ok=True)
         with self.log.open("wb") as fh:
-            self.proc = subprocess.Popen(self.argv, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
+            env = {**os.environ, PARENT_PID_ENV: str(os.getpid())}  # each child stops if this process dies (kill -9)
+            self.proc = subprocess.Popen(self.argv, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True, env=env)
 
     def poll(self) -> int | None:
         if self.proc is not None and self.exit_code is None:
