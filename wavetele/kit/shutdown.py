@@ -75,7 +75,8 @@ class GracefulStop:
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 self._previous[sig] = signal.signal(sig, self._handle)
-            self._previous[signal.SIGHUP] = signal.signal(signal.SIGHUP, self._hangup)
+            if hasattr(signal, "SIGHUP"):  # not on Windows
+                self._previous[signal.SIGHUP] = signal.signal(signal.SIGHUP, self._hangup)
         return self
 
     def __exit__(self, *exc) -> None:
