@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import os
 import signal
 import subprocess
@@ -11,7 +10,7 @@ from pathlib import Path
 
 import pytest
 from e2e.procs import WAVETELE, run_command, wait_for
-from faults.runs import children, start_cli_run, wait_children
+from faults.runs import children, cmdline, start_cli_run, wait_children
 
 from wavetele.recording.reader import Recording
 
@@ -20,12 +19,7 @@ pytestmark = [pytest.mark.e2e, pytest.mark.timeout(90)]
 
 def _of(out: Path) -> list[int]:
     """The pids of the processes whose command line names the run's folder: all its children, the probe included."""
-    found = []
-    for entry in filter(str.isdigit, os.listdir("/proc")):
-        with contextlib.suppress(OSError):
-            if str(out).encode() in Path(f"/proc/{entry}/cmdline").read_bytes():
-                found.append(int(entry))
-    return found
+    return [int(e) for e in filter(str.isdigit, os.listdir("/proc")) if any(str(out) in a for a in cmdline(int(e)))]
 
 
 def test_a_run_whose_test_times_out_leaves_no_process_behind(tmp_path):

@@ -215,7 +215,8 @@ def start_cli_run(scenario: Path, out: Path, session: str, *args: str, log: Path
         )
 
 
-def _cmdline(pid: int) -> list[str]:
+def cmdline(pid: int) -> list[str]:
+    """A process's argv from /proc (empty once it is gone)."""
     try:
         return Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace").split("\0")[:-1]
     except OSError:
@@ -228,7 +229,7 @@ def children(session: str) -> dict[str, tuple[int, list[str]]]:
     for entry in os.listdir("/proc"):
         if not entry.isdigit():
             continue
-        argv = _cmdline(int(entry))
+        argv = cmdline(int(entry))
         if "wavetele.cli" not in argv or "--session" not in argv:
             continue
         i = argv.index("wavetele.cli")
